@@ -1,0 +1,203 @@
+"""Configuration of the marker tracker: colour classes, segmentation and filter settings."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Literal
+
+__all__ = [
+    "ColorClass",
+    "KalmanConfig",
+    "TrackerConfig",
+    "default_color_classes",
+]
+
+HSVBound = tuple[int, int, int]
+HSVRange = tuple[HSVBound, HSVBound]
+
+# OpenCV's 8-bit HSV: hue in [0, 180), saturation and value in [0, 255].
+_HUE_MAX = 180
+
+
+@dataclass(frozen=True)
+class ColorClass:
+    """One kind of coloured marker, e.g. the green tissue points.
+
+    Args:
+        name: Class name; observation keys are ``f"{name}_px"`` and ``f"{name}_found"``.
+        num_points: How many markers of this class the scene holds (the point order is the
+            order of the expected layout given to :meth:`MarkerTracker.reset`).
+        hsv_ranges: One or more ``((h_lo, s_lo, v_lo), (h_hi, s_hi, v_hi))`` boxes in OpenCV's
+            8-bit HSV (hue 0-179); a pixel belongs to the class if it lies in any box (two boxes
+            let a red class wrap around hue 0).
+        min_area_px: Blobs with fewer pixels (after morphology, full resolution) are specks
+            and are ignored.
+        max_area_px: Blobs with more pixels are distractors (or two markers merged into one)
+            and are ignored, so that a merge cannot hand one marker's label to the other.
+    """
+
+    name: str
+    num_points: int
+    hsv_ranges: tuple[HSVRange, ...]
+    min_area_px: float = 30.0
+    max_area_px: float = 400.0
+
+    def __post_init__(self) -> None:
+        if not self.name.isidentifier():
+            raise ValueError(f"ColorClass.name must be an identifier, got {self.name!r}")
+        if self.num_points < 1:
+            raise ValueError(f"ColorClass {self.name!r}: num_points must be >= 1")
+        if not self.hsv_ranges:
+            raise ValueError(f"ColorClass {self.name!r}: give at least one HSV range")
+        ranges = self.hsv_ranges
+        if len(ranges) == 2 and all(isinstance(x, int) for x in ranges[0]):
+            ranges = (ranges,)  # a single ((lo), (hi)) box given without the outer tuple
+        try:
+            ranges = tuple(
+                (tuple(int(x) for x in lo), tuple(int(x) for x in hi)) for lo, hi in ranges
+            )
+        except (TypeError, ValueError):
+            ranges = ()
+        if not ranges or any(len(lo) != 3 or len(hi) != 3 for lo, hi in ranges):
+            raise ValueError(
+                f"ColorClass {self.name!r}: hsv_ranges must be ((h, s, v), (h, s, v)) boxes, "
+                f"got {self.hsv_ranges!r}"
+            )
+        object.__setattr__(self, "hsv_ranges", ranges)
+        for lo, hi in ranges:
+            if not (0 <= lo[0] <= hi[0] < _HUE_MAX):
+                raise ValueError(
+                    f"ColorClass {self.name!r}: hue bounds must satisfy 0 <= lo <= hi < 180 "
+                    f"(OpenCV 8-bit hue), got {lo[0]}..{hi[0]}; split a wrapping range in two"
+                )
+            if not all(0 <= a <= b <= 255 for a, b in zip(lo[1:], hi[1:], strict=True)):
+                raise ValueError(f"ColorClass {self.name!r}: S and V bounds must be in 0..255")
+        if not 0 <= self.min_area_px < self.max_area_px:
+            raise ValueError(f"ColorClass {self.name!r}: need 0 <= min_area_px < max_area_px")
+
+
+def default_color_classes(num_points: int = 4, num_arms: int = 2) -> tuple[ColorClass, ...]:
+    """The paper's markers: green tissue points and blue robot wrists.
+
+    Thresholds were tuned on rendered and synthetic frames with Gaussian pixel noise
+    (sigma 10), brightness scaled by 0.7 and 1.3, and a 5x5 blur: saturation >= 110 and
+    value >= 70 keep anti-aliased disc edges while the grey background and the pink tissue
+    stay out (grey has low saturation, pink's hue is near 170).
+
+    Args:
+        num_points: Number of tissue points (green markers).
+        num_arms: Number of robot wrists (blue markers).
+    """
+    tissue = ColorClass(
+        name="tissue",
+        num_points=num_points,
+        hsv_ranges=(((42, 110, 70), (78, 255, 255)),),
+        min_area_px=30.0,
+        max_area_px=300.0,
+    )
+    robot = ColorClass(
+        name="robot",
+        num_points=num_arms,
+        hsv_ranges=(((105, 110, 70), (135, 255, 255)),),
+        min_area_px=40.0,
+        max_area_px=400.0,
+    )
+    return (tissue, robot)
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise settings of the constant-velocity Kalman filter run per marker.
+
+    Time is counted in frames, so velocities are pixels per frame.
+
+    Args:
+        measurement_std_px: Standard deviation of one centroid measurement, pixels. Centroids
+            of clean anti-aliased discs are good to ~0.05 px, noisy ones to ~0.3 px.
+        accel_std_px: Standard deviation of the unmodelled acceleration, pixels per frame^2
+            (a wrist can change its commanded displacement by up to 2 x 10 px per step).
+        initial_velocity_std_px: Standard deviation of the velocity at first sight, pixels
+            per frame.
+    """
+
+    measurement_std_px: float = 0.2
+    accel_std_px: float = 4.0
+    initial_velocity_std_px: float = 10.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            if getattr(self, f.name) <= 0:
+                raise ValueError(f"KalmanConfig.{f.name} must be > 0")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Everything :class:`~tissuerl.vision.MarkerTracker` needs.
+
+    Args:
+        classes: Marker colour classes, in the order the tracker reports them.
+        open_px: Side of the square kernel of the morphological opening (removes specks
+            and noise), full-resolution pixels; 0 disables it.
+        close_px: Side of the kernel of the closing (fills holes in a disc); 0 disables it.
+        downscale: Blobs are found on the frame shrunk by this integer factor and then
+            refined at full resolution in a small window around each; 1 works on the full
+            frame (slower).
+        roi_margin_px: Margin added around a coarse blob's box for the refinement window.
+        near_margin_px: After the first frame each marker is first looked for in a window
+            around its prediction, of half-side (blob radius at ``max_area_px`` + this),
+            pixels; a miss there falls back to searching the whole frame. ``None`` always
+            searches the whole frame.
+        centroid: ``"moments"``: area centroid of the blob mask (``cv2.moments``), the most
+            accurate on anti-aliased discs (measured: ~0.03 px mean error vs ~0.06 px on
+            clean synthetic discs); ``"contour_mean"``: the paper's mean of contour points.
+        kalman: Filter noise settings.
+        gate_px: A detection farther than this from a point's prediction cannot take its
+            label; the gate grows with ``sqrt(1 + misses)`` while a point is bridged.
+        first_frame_gate_px: Gate against the expected layout on the first frame after
+            :meth:`MarkerTracker.reset`; ``None`` accepts any distance.
+        max_misses: After this many consecutive frames without a detection a point is
+            reported lost (and ``tracking_ok`` is False) until it is seen again.
+    """
+
+    classes: tuple[ColorClass, ...] = field(default_factory=default_color_classes)
+    open_px: int = 3
+    close_px: int = 3
+    downscale: int = 2
+    roi_margin_px: int = 4
+    near_margin_px: int | None = 12
+    centroid: Literal["weighted", "moments", "contour_mean"] = "weighted"
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    gate_px: float = 30.0
+    first_frame_gate_px: float | None = None
+    max_misses: int = 5
+
+    def __post_init__(self) -> None:
+        names = [c.name for c in self.classes]
+        if not names:
+            raise ValueError("TrackerConfig.classes must hold at least one ColorClass")
+        if len(set(names)) != len(names):
+            raise ValueError(f"TrackerConfig.classes have duplicate names: {names}")
+        if self.open_px < 0 or self.close_px < 0:
+            raise ValueError("TrackerConfig.open_px and close_px must be >= 0")
+        if self.downscale < 1:
+            raise ValueError("TrackerConfig.downscale must be an integer >= 1")
+        if self.centroid not in ("moments", "contour_mean", "weighted"):
+            raise ValueError(
+                f"TrackerConfig.centroid must be 'moments' or 'contour_mean', got {self.centroid!r}"
+            )
+        if self.gate_px <= 0 or self.max_misses < 1:
+            raise ValueError("TrackerConfig needs gate_px > 0 and max_misses >= 1")
+
+    @classmethod
+    def for_counts(cls, num_points: int = 4, num_arms: int = 2, **kwargs) -> TrackerConfig:
+        """Default green/blue classes for a task with ``num_points`` tissue points and
+        ``num_arms`` wrists; other fields as keyword arguments."""
+        return cls(classes=default_color_classes(num_points, num_arms), **kwargs)
+
+    def class_named(self, name: str) -> ColorClass:
+        """The class called ``name``; raises ``KeyError`` listing the known names."""
+        for c in self.classes:
+            if c.name == name:
+                return c
+        raise KeyError(f"no colour class {name!r}; known: {[c.name for c in self.classes]}")
