@@ -83,7 +83,10 @@ def default_color_classes(num_points: int = 4, num_arms: int = 2) -> tuple[Color
     Thresholds were tuned on rendered and synthetic frames with Gaussian pixel noise
     (sigma 10), brightness scaled by 0.7 and 1.3, and a 5x5 blur: saturation >= 110 and
     value >= 70 keep anti-aliased disc edges while the grey background and the pink tissue
-    stay out (grey has low saturation, pink's hue is near 170).
+    stay out (grey has low saturation, pink's hue is near 170). Area limits bracket the
+    discs' areas (~113 px for a 6 px tissue disc, ~154 px for a 7 px wrist disc, up to
+    ~1.3 times more when blurred): a blob of two touching markers is rejected rather than
+    taken for one of them.
 
     Args:
         num_points: Number of tissue points (green markers).
@@ -94,14 +97,14 @@ def default_color_classes(num_points: int = 4, num_arms: int = 2) -> tuple[Color
         num_points=num_points,
         hsv_ranges=(((42, 110, 70), (78, 255, 255)),),
         min_area_px=30.0,
-        max_area_px=300.0,
+        max_area_px=200.0,
     )
     robot = ColorClass(
         name="robot",
         num_points=num_arms,
         hsv_ranges=(((105, 110, 70), (135, 255, 255)),),
         min_area_px=40.0,
-        max_area_px=400.0,
+        max_area_px=260.0,
     )
     return (tissue, robot)
 
@@ -115,14 +118,18 @@ class KalmanConfig:
     Args:
         measurement_std_px: Standard deviation of one centroid measurement, pixels. Centroids
             of clean anti-aliased discs are good to ~0.05 px, noisy ones to ~0.3 px.
-        accel_std_px: Standard deviation of the unmodelled acceleration, pixels per frame^2
-            (a wrist can change its commanded displacement by up to 2 x 10 px per step).
+        accel_std_px: Standard deviation of the unmodelled acceleration, pixels per frame^2.
+            A wrist driven by random actions of +-10 px per step changes its displacement by
+            ~8 px (std) from one step to the next, so 8 keeps the filter from lagging such
+            moves (the lag would be ~0.3 px at 4); with precise centroids the filter then
+            mostly predicts (for gating and bridging misses) rather than smooths. Lower it,
+            or raise ``measurement_std_px``, for slow markers or noisy real frames.
         initial_velocity_std_px: Standard deviation of the velocity at first sight, pixels
             per frame.
     """
 
     measurement_std_px: float = 0.2
-    accel_std_px: float = 4.0
+    accel_std_px: float = 8.0
     initial_velocity_std_px: float = 10.0
 
     def __post_init__(self) -> None:

@@ -70,6 +70,7 @@ def render_scene(
         lo = _fixed(p - np.array([10.0, 18.0]))
         hi = _fixed(p + np.array([10.0, 10.0]))
         cv2.rectangle(image, lo, hi, GRIPPER_RGB, -1, cv2.LINE_AA, _SHIFT)
+    for p in robot_px:
         draw_disc(image, p, robot_radius, BLUE_RGB)
     for p in tissue_px:
         draw_disc(image, p, tissue_radius, GREEN_RGB)

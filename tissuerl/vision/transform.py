@@ -65,10 +65,10 @@ class VisionTransform(Transform):
         self._config = config
         self.expected_from = expected_from
         self._trackers: list[MarkerTracker] = []
-        super().__init__(in_keys=[in_key], out_keys=self._out_keys(config or TrackerConfig()))
+        super().__init__(in_keys=[in_key], out_keys=self._keys_for(config or TrackerConfig()))
 
     @staticmethod
-    def _out_keys(config: TrackerConfig) -> list[str]:
+    def _keys_for(config: TrackerConfig) -> list[str]:
         keys = []
         for c in config.classes:
             keys += [f"{c.name}_px", f"{c.name}_found"]
@@ -102,7 +102,7 @@ class VisionTransform(Transform):
             )
         if self._config is None:
             self._config = self._infer_config(observation_spec)
-            self.out_keys = self._out_keys(self._config)
+            self.out_keys = self._keys_for(self._config)
         pix = observation_spec[self.in_keys[0]]
         batch, device = pix.shape[:-3], pix.device
         for c in self._config.classes:
