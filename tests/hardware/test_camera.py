@@ -1,0 +1,91 @@
+"""Image decoding (pure) and the ROS image topic source against the fake Raven's camera."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from tissuerl.hardware.fake_world import FakeWorld
+
+sensor_msgs = pytest.importorskip("sensor_msgs.msg", reason="needs Debian's python3-sensor-msgs")
+
+from tissuerl.hardware.camera import ImageEncodingError, decode_image  # noqa: E402
+
+
+def image_msg(rgb: np.ndarray, encoding: str, pad: int = 0):
+    img = {"rgb8": rgb, "bgr8": rgb[..., ::-1], "mono8": rgb[..., 0], "rgba8": None}[encoding]
+    if encoding == "rgba8":
+        img = np.concatenate([rgb, np.full(rgb.shape[:2] + (1,), 255, np.uint8)], axis=2)
+    rows = img.reshape(img.shape[0], -1)
+    rows = np.concatenate([rows, np.zeros((rows.shape[0], pad), np.uint8)], axis=1)
+    return sensor_msgs.Image(
+        height=img.shape[0],
+        width=img.shape[1],
+        encoding=encoding,
+        step=rows.shape[1],
+        data=rows.tobytes(),
+    )
+
+
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8"])
+@pytest.mark.parametrize("pad", [0, 4])
+def test_colour_encodings_decode_to_rgb(encoding: str, pad: int) -> None:
+    rgb = np.random.default_rng(0).integers(0, 256, (5, 7, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(decode_image(image_msg(rgb, encoding, pad)), rgb)
+
+
+def test_mono8_becomes_grey_rgb() -> None:
+    rgb = np.random.default_rng(0).integers(0, 256, (4, 6, 3), dtype=np.uint8)
+    out = decode_image(image_msg(rgb, "mono8"))
+    assert out.shape == (4, 6, 3)
+    for c in range(3):
+        np.testing.assert_array_equal(out[..., c], rgb[..., 0])
+
+
+def test_unsupported_or_short_images_raise_clearly() -> None:
+    rgb = np.zeros((2, 2, 3), np.uint8)
+    msg = image_msg(rgb, "rgb8")
+    msg.encoding = "bayer_rggb8"
+    with pytest.raises(ImageEncodingError, match="bayer_rggb8.*rgb8"):
+        decode_image(msg)
+    msg = image_msg(rgb, "rgb8")
+    msg.data = msg.data[:-1]
+    with pytest.raises(ImageEncodingError, match="bytes"):
+        decode_image(msg)
+
+
+def test_fake_world_draws_markers_where_it_reports_them() -> None:
+    world = FakeWorld()
+    pos = world.home_um + np.array([[1000.0, -500, 0], [-800, 300, 0]])
+    img = world.render(pos)
+    markers = world.markers(pos)
+    for (u, v), colour in zip(markers, [(0, 0, 255)] * 2 + [(0, 255, 0)] * 4, strict=True):
+        np.testing.assert_array_equal(img[round(v), round(u)], colour)
+    hidden = world.render(pos, occluded={"wrist0"})
+    u, v = np.round(markers[0]).astype(int)
+    assert not np.array_equal(hidden[v, u], [0, 0, 255])
+    assert np.isnan(world.markers(pos, {"wrist0"})[0]).all()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "mono8"])
+def test_ros_image_source_reads_the_fake_camera(start_fake_raven, encoding: str) -> None:
+    from tissuerl.hardware.camera import MarkerTopicSource, RosImageSource
+
+    start_fake_raven("--image-encoding", encoding, "--rate", "200")
+    world = FakeWorld()
+    expected = world.render(world.home_um)
+    if encoding == "mono8":
+        expected = np.repeat(expected.mean(axis=2).astype(np.uint8)[..., None], 3, axis=2)
+    with RosImageSource("/camera/image_raw") as camera, MarkerTopicSource() as markers:
+        frame = camera.read(timeout_s=5.0)
+        assert frame is not None and frame.image.dtype == np.uint8
+        np.testing.assert_array_equal(frame.image, expected)
+        t0 = time.monotonic()
+        later = camera.read(after_s=frame.received_s, timeout_s=2.0)
+        assert later is not None and later.seq > frame.seq
+        assert time.monotonic() - t0 < 0.5  # a new frame at about 30 Hz
+        wrists, _ = markers(time.monotonic(), 2.0)
+        np.testing.assert_allclose(wrists, world.home_px)

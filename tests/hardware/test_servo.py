@@ -1,0 +1,111 @@
+"""Visual servo on a linear plant (no ROS): calibration, convergence, online refinement."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from tissuerl.hardware.fake_world import FakeWorld
+from tissuerl.hardware.servo import ImageJacobian, ServoConfig, VisualServo
+
+
+class KinematicLink:
+    """Applies commands instantly to a FakeWorld; the servo's view of a RavenLink."""
+
+    def __init__(self, world: FakeWorld, noise_px: float = 0.0, seed: int = 0) -> None:
+        self.world = world
+        self.pos = world.home_um.copy()
+        self.noise_px = noise_px
+        self.rng = np.random.default_rng(seed)
+        self.jacobian = None
+        self.tracked = []
+
+    def positions_um(self):
+        return self.pos.copy()
+
+    def set_tracking(self, wrist_px, measured_s):
+        self.tracked.append(wrist_px)
+
+    def set_image_jacobian(self, px_per_um):
+        self.jacobian = px_per_um.copy()
+
+    def command(self, increment_um):
+        self.pos = self.pos + np.trunc(increment_um)
+
+    def wait_idle(self, timeout_s):
+        return True
+
+    def start_period(self):
+        pass
+
+    def measure(self, after_s, timeout_s):
+        px = self.world.wrist_px(self.pos) + self.rng.normal(0, self.noise_px, (2, 2))
+        return px, time.monotonic()
+
+
+def test_fit_recovers_a_known_jacobian() -> None:
+    rng = np.random.default_rng(1)
+    true = rng.normal(0, 0.01, (2, 3))
+    moves = rng.normal(0, 1000, (6, 3))
+    jac = ImageJacobian(num_arms=1)
+    jac.fit(0, moves, moves @ true.T)
+    np.testing.assert_allclose(jac.matrix[0], true, atol=1e-12)
+
+
+def test_broyden_refinement_converges_to_the_true_map() -> None:
+    rng = np.random.default_rng(2)
+    true = np.array([[0.008, 0.0, 0.001], [0.0, -0.008, 0.0015]])
+    jac = ImageJacobian(num_arms=1)
+    jac.matrix[0] = true * 1.5
+    before = np.linalg.norm(jac.matrix[0] - true)
+    for _ in range(300):
+        d = rng.normal(0, 500, 3)
+        jac.refine(0, d, true @ d, rate=0.5)
+    assert np.linalg.norm(jac.matrix[0] - true) < 0.05 * before
+
+
+@pytest.mark.parametrize("noise_px", [0.0, 0.3])
+def test_calibrated_servo_reaches_the_desired_pixels(noise_px: float) -> None:
+    world = FakeWorld()
+    link = KinematicLink(world, noise_px=noise_px)
+    servo = VisualServo(link, link.measure, ServoConfig(tolerance_px=0.3))
+    jac = servo.calibrate()
+    np.testing.assert_allclose(
+        jac[:, :, :2], world.px_per_um[:, :, :2], atol=2e-4 + noise_px * 1e-3
+    )
+    np.testing.assert_allclose(link.pos, world.home_um, atol=2)  # calibration moves are undone
+    desired = world.home_px + np.array([[10.0, -10.0], [-8.0, 6.0]])
+    result = servo.servo_to(desired, period_s=0.2)
+    assert result.reason is None
+    assert np.all(result.residual_px < 0.5 + 3 * noise_px)
+    assert np.all(np.abs(world.wrist_px(link.pos) - desired) < 0.5 + 3 * noise_px)
+
+
+def test_each_update_respects_the_cap() -> None:
+    world = FakeWorld()
+    link = KinematicLink(world)
+    servo = VisualServo(link, link.measure, ServoConfig(max_update_um=300.0))
+    servo.calibrate()
+    inc = servo.increment_for(world.home_px, world.home_px + 50.0)
+    assert np.all(np.linalg.norm(inc, axis=1) <= 300.0 + 1e-9)
+
+
+def test_servo_stops_and_holds_when_tracking_is_lost() -> None:
+    world = FakeWorld()
+    link = KinematicLink(world)
+    servo = VisualServo(link, link.measure)
+    servo.calibrate()
+    servo.measure = lambda after_s, timeout_s: (None, time.monotonic())
+    start = link.pos.copy()
+    result = servo.servo_to(world.home_px + 10.0, period_s=0.2)
+    assert result.reason == "tracking lost" and np.isnan(result.residual_px).all()
+    np.testing.assert_array_equal(link.pos, start)
+    assert link.tracked[-1] is None  # the link was told, so its safety check holds
+
+
+def test_servo_refuses_to_run_uncalibrated() -> None:
+    link = KinematicLink(FakeWorld())
+    with pytest.raises(RuntimeError, match="calibrate"):
+        VisualServo(link, link.measure).servo_to(np.zeros((2, 2)), 0.1)

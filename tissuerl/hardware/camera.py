@@ -1,0 +1,178 @@
+"""Frames from a ROS ``sensor_msgs/Image`` topic (a camera driver, or the fake Raven's camera).
+
+Images are decoded with NumPy (rgb8, bgr8, mono8 and their alpha variants), without
+``cv_bridge``, which is not packaged for this Python. Frames come out as RGB uint8 ``[H, W, 3]``,
+like the simulator's ``pixels`` and the OpenCV sources in :mod:`tissuerl.vision`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Frame", "ImageEncodingError", "MarkerTopicSource", "RosImageSource", "decode_image"]
+
+# encoding -> (channels, channel order to RGB)
+_LAYOUTS = {
+    "rgb8": (3, [0, 1, 2]),
+    "bgr8": (3, [2, 1, 0]),
+    "rgba8": (4, [0, 1, 2]),
+    "bgra8": (4, [2, 1, 0]),
+    "mono8": (1, [0, 0, 0]),
+}
+
+
+class ImageEncodingError(ValueError):
+    """An image message this module cannot decode."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame.
+
+    Attributes:
+        image: RGB uint8 ``[H, W, 3]``.
+        stamp_s: the message's header stamp, seconds (sender's clock).
+        received_s: ``time.monotonic()`` at arrival, seconds.
+        seq: count of frames received by this source.
+    """
+
+    image: np.ndarray
+    stamp_s: float
+    received_s: float
+    seq: int
+
+
+def decode_image(msg: Any) -> np.ndarray:
+    """Decode a ``sensor_msgs/Image`` into RGB uint8 ``[H, W, 3]``.
+
+    Args:
+        msg: the message (``height``, ``width``, ``encoding``, ``step``, ``data``).
+
+    Raises:
+        ImageEncodingError: for an unsupported encoding or an inconsistent size.
+    """
+    enc = msg.encoding.lower()
+    if enc not in _LAYOUTS:
+        raise ImageEncodingError(
+            f"image encoding {msg.encoding!r} is not supported: publish one of {sorted(_LAYOUTS)} "
+            "(most camera drivers have an rgb8/bgr8 option)"
+        )
+    channels, order = _LAYOUTS[enc]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    data = np.frombuffer(bytes(msg.data) if isinstance(msg.data, list) else msg.data, np.uint8)
+    if step < w * channels or data.size < h * step:
+        raise ImageEncodingError(
+            f"image of {w}x{h} {enc} needs step >= {w * channels} and {h * step} bytes, "
+            f"got step {step} and {data.size} bytes"
+        )
+    rows = data[: h * step].reshape(h, step)[:, : w * channels].reshape(h, w, channels)
+    return np.ascontiguousarray(rows[:, :, order])
+
+
+class _TopicSource:
+    """Latest-message holder with a blocking wait for one newer than a given time."""
+
+    def __init__(self, topic: str, data_class: Any) -> None:
+        import rospy
+
+        from tissuerl.hardware.robot import ensure_node
+
+        ensure_node()
+        self.topic = topic
+        self._cond = threading.Condition()
+        self._latest: Any = None
+        self._sub = rospy.Subscriber(topic, data_class, self._on_msg, queue_size=1, buff_size=2**24)
+
+    def _convert(self, msg: Any, received_s: float, seq: int) -> Any:
+        raise NotImplementedError
+
+    def _on_msg(self, msg: Any) -> None:
+        now = time.monotonic()
+        seq = 1 if self._latest is None else self._latest[1] + 1
+        item = self._convert(msg, now, seq)
+        with self._cond:
+            self._latest = (item, seq, now)
+            self._cond.notify_all()
+
+    def _wait(self, after_s: float, timeout_s: float) -> Any:
+        with self._cond:
+            ok = self._cond.wait_for(
+                lambda: self._latest is not None and self._latest[2] > after_s, timeout_s
+            )
+            return self._latest[0] if ok else None
+
+    def close(self) -> None:
+        """Unsubscribe."""
+        self._sub.unregister()
+
+    def __enter__(self):  # noqa: ANN204 - returns the subclass
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class RosImageSource(_TopicSource):
+    """Frames from a ``sensor_msgs/Image`` topic; keeps only the newest.
+
+    Args:
+        topic: image topic, e.g. ``"/camera/image_raw"``.
+
+    Examples:
+        >>> with RosImageSource("/camera/image_raw") as camera:  # doctest: +SKIP
+        ...     frame = camera.read(timeout_s=1.0)
+        ...     frame.image.shape
+        (482, 644, 3)
+    """
+
+    def __init__(self, topic: str = "/camera/image_raw") -> None:
+        from sensor_msgs.msg import Image
+
+        super().__init__(topic, Image)
+
+    def _convert(self, msg: Any, received_s: float, seq: int) -> Frame:
+        return Frame(decode_image(msg), msg.header.stamp.to_sec(), received_s, seq)
+
+    def read(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> Frame | None:
+        """The newest frame received after ``after_s`` (monotonic s), or None on timeout."""
+        return self._wait(after_s, timeout_s)
+
+
+class MarkerTopicSource(_TopicSource):
+    """Ground-truth wrist pixels from the fake Raven's marker topic (a perfect tracker).
+
+    Args:
+        topic: ``std_msgs/Float32MultiArray`` topic with wrists then tissue points, ``(u, v)``
+            each, NaN where occluded.
+        num_arms: number of wrists ``A`` at the front of the array.
+
+    The instance is a :data:`~tissuerl.hardware.servo.WristMeasure`: call it with
+    ``(after_s, timeout_s)``.
+    """
+
+    def __init__(self, topic: str = "/fake_raven/markers", num_arms: int = 2) -> None:
+        from std_msgs.msg import Float32MultiArray
+
+        self.num_arms = num_arms
+        super().__init__(topic, Float32MultiArray)
+
+    def _convert(self, msg: Any, received_s: float, seq: int) -> tuple[np.ndarray, float]:
+        return np.asarray(msg.data, dtype=np.float32).reshape(-1, 2), received_s
+
+    def markers(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> np.ndarray | None:
+        """All markers ``[A + P, 2]`` pixels from the first message after ``after_s``, or None."""
+        item = self._wait(after_s, timeout_s)
+        return None if item is None else item[0]
+
+    def __call__(self, after_s: float, timeout_s: float) -> tuple[np.ndarray | None, float]:
+        item = self._wait(after_s, timeout_s)
+        if item is None:
+            return None, time.monotonic()
+        markers, received_s = item
+        wrists = markers[: self.num_arms].astype(np.float64)
+        return (None if not np.all(np.isfinite(wrists)) else wrists), received_s

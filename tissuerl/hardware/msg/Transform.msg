@@ -1,0 +1,3 @@
+# geometry_msgs/Transform
+Vector3 translation
+Quaternion rotation

@@ -1,0 +1,26 @@
+# raven_2/raven_state, current master of uw-biorobotics/raven2 (published on /ravenstate at 1 kHz).
+# pos, pos_d: integer microns [arm0 x, y, z, arm1 x, y, z]; ori, ori_d: row-major 3x3 per arm;
+# joint arrays in degrees; grasp_d in radians. runlevel: 0 E_STOP, 1 INIT, 2 PEDAL_UP, 3 PEDAL_DN.
+Header hdr
+int32 runlevel
+int32 sublevel
+int32 last_seq
+int32[2] type
+int32[6] pos
+float32[18] ori
+float32[18] ori_d
+int32[6] pos_d
+duration dt
+int32[16] encVals
+int32[16] dac_val
+float32[16] tau
+float32[16] mpos
+float32[16] jpos
+float32[16] mvel
+float32[16] jvel
+float32[16] mpos_d
+float32[16] jpos_d
+float32[2] grasp_d
+float32[16] encoffsets
+float32[12] jac_vel
+float32[12] jac_f

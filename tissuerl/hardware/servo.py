@@ -1,0 +1,279 @@
+"""Image-based visual servoing of the robot wrists.
+
+Each arm's image motion is modelled locally as ``d_px = J d_um`` with an image Jacobian ``J``
+(``[2, 3]`` pixels per micron) estimated from small calibration moves at start-up and refined
+online with Broyden's rank-one update from the observed motion. The controller is proportional
+in the image, mapped to the robot with the damped pseudo-inverse of ``J``; the link splits each
+update into messages under the per-message cap.
+
+Why hand-written: no library in the design's dependency set provides an uncalibrated image
+Jacobian servo; the linear algebra is three NumPy lines.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+__all__ = ["ImageJacobian", "ServoConfig", "ServoResult", "VisualServo", "WristMeasure"]
+
+#: ``measure(after_s, timeout_s) -> (wrist_px [A, 2] or None, measured_s)``: the first wrist
+#: measurement taken after ``after_s`` (``time.monotonic()`` seconds), or None when tracking
+#: is lost.
+WristMeasure = Callable[[float, float], tuple[np.ndarray | None, float]]
+
+
+class _Link(Protocol):  # the part of RavenLink the servo uses (keeps the servo testable)
+    def positions_um(self) -> np.ndarray | None: ...
+    def set_tracking(self, wrist_px: np.ndarray | None, measured_s: float) -> None: ...
+    def set_image_jacobian(self, px_per_um: np.ndarray) -> None: ...
+    def command(self, increment_um: np.ndarray) -> None: ...
+    def wait_idle(self, timeout_s: float) -> bool: ...
+    def start_period(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """Visual servo settings.
+
+    Args:
+        gain: fraction of the pixel error corrected per camera frame (0, 1].
+        max_update_um: cap on one arm's commanded increment per camera frame, microns.
+        tolerance_px: the servo stops early when every wrist is this close, pixels.
+        calib_step_um: size of each calibration move along one robot axis, microns.
+        calib_axes: robot axes moved during calibration (and used by the servo).
+        damping_px: damping of the pseudo-inverse, pixels (keeps steps bounded near a
+            singular Jacobian).
+        broyden_rate: weight of each online Jacobian update, [0, 1]; 0 disables refinement.
+        min_motion_um: robot motions smaller than this do not refine the Jacobian, microns
+            (tracking noise would dominate them).
+        frame_timeout_s: how long to wait for a camera measurement, seconds.
+    """
+
+    gain: float = 0.6
+    max_update_um: float = 2_000.0
+    tolerance_px: float = 0.5
+    calib_step_um: float = 1_000.0
+    calib_axes: tuple[int, ...] = (0, 1, 2)
+    damping_px: float = 0.05
+    broyden_rate: float = 0.3
+    min_motion_um: float = 100.0
+    frame_timeout_s: float = 0.5
+
+
+@dataclass(frozen=True)
+class ServoResult:
+    """Outcome of one servo period.
+
+    Attributes:
+        residual_px: per-arm distance between desired and last measured wrist, pixels ``[A]``
+            (NaN where tracking was lost).
+        wrist_px: last measured wrist positions, pixels ``[A, 2]`` (NaN when lost).
+        frames: camera measurements used.
+        reason: why the servo stopped early (``"tracking lost"``), or None.
+    """
+
+    residual_px: np.ndarray
+    wrist_px: np.ndarray
+    frames: int
+    reason: str | None = None
+
+
+class ImageJacobian:
+    """Per-arm image Jacobians ``[A, 2, 3]``, pixels per micron.
+
+    Args:
+        num_arms: number of arms ``A``.
+        axes: robot axes in use; the columns of the others stay zero.
+
+    Examples:
+        >>> import numpy as np
+        >>> jac = ImageJacobian(num_arms=1, axes=(0, 1))
+        >>> jac.fit(0, np.array([[100.0, 0, 0], [0, 100, 0]]), np.array([[1.0, 0], [0, -1]]))
+        >>> jac.matrix[0].round(3).tolist()
+        [[0.01, 0.0, 0.0], [0.0, -0.01, 0.0]]
+    """
+
+    def __init__(self, num_arms: int = 2, axes: tuple[int, ...] = (0, 1, 2)) -> None:
+        self.num_arms = num_arms
+        self.axes = tuple(axes)
+        self.matrix = np.zeros((num_arms, 2, 3))
+        self.calibrated = np.zeros(num_arms, dtype=bool)
+
+    def fit(self, arm: int, moves_um: np.ndarray, shifts_px: np.ndarray) -> None:
+        """Least-squares estimate from robot moves ``[K, 3]`` and the image shifts ``[K, 2]``."""
+        ax = list(self.axes)
+        sol, *_ = np.linalg.lstsq(np.asarray(moves_um)[:, ax], np.asarray(shifts_px), rcond=None)
+        self.matrix[arm] = 0.0
+        self.matrix[arm][:, ax] = sol.T
+        self.calibrated[arm] = True
+
+    def refine(self, arm: int, move_um: np.ndarray, shift_px: np.ndarray, rate: float) -> None:
+        """Broyden's rank-one update from one observed move (microns) and shift (pixels)."""
+        d = np.zeros(3)
+        d[list(self.axes)] = np.asarray(move_um)[list(self.axes)]
+        dd = float(d @ d)
+        if dd == 0.0 or not np.all(np.isfinite(shift_px)):
+            return
+        err = np.asarray(shift_px) - self.matrix[arm] @ d
+        self.matrix[arm] += rate * np.outer(err, d) / dd
+
+    def solve(self, arm: int, shift_px: np.ndarray, damping_px: float) -> np.ndarray:
+        """Robot move (microns ``[3]``) giving ``shift_px``: damped least squares."""
+        jac = self.matrix[arm]
+        # scale the damping to the Jacobian's size so it is expressed in pixels
+        lam = (damping_px * np.linalg.norm(jac)) ** 2
+        return jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(2), np.asarray(shift_px))
+
+
+class VisualServo:
+    """Moves each wrist to its desired image position within a control period.
+
+    Args:
+        link: a connected :class:`~tissuerl.hardware.robot.RavenLink` (or anything with its
+            ``positions_um``/``set_tracking``/``set_image_jacobian``/``command``/``wait_idle``/
+            ``start_period`` methods).
+        measure: returns tracked wrist pixels after a given time (see :data:`WristMeasure`).
+        config: servo settings.
+        num_arms: number of arms ``A``.
+
+    Examples:
+        >>> servo = VisualServo(link, measure)  # doctest: +SKIP
+        >>> servo.calibrate()  # doctest: +SKIP
+        >>> result = servo.servo_to(desired_px, period_s=0.5)  # doctest: +SKIP
+        >>> result.residual_px  # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        link: _Link,
+        measure: WristMeasure,
+        config: ServoConfig | None = None,
+        *,
+        num_arms: int = 2,
+    ) -> None:
+        self.link = link
+        self.measure = measure
+        self.config = config or ServoConfig()
+        self.num_arms = num_arms
+        self.jacobian = ImageJacobian(num_arms, self.config.calib_axes)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (wrist_px, pos_um)
+
+    def _observe(self, after_s: float) -> np.ndarray | None:
+        px, measured_s = self.measure(after_s, self.config.frame_timeout_s)
+        self.link.set_tracking(px, measured_s)
+        return None if px is None else np.asarray(px, dtype=np.float64)
+
+    def _move_and_measure(self, increment_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        before = self._require(self.link.positions_um(), "robot state")
+        self.link.command(increment_um)
+        if not self.link.wait_idle(2.0):
+            raise RuntimeError("calibration move did not complete: is the robot in PEDAL_DN?")
+        time.sleep(0.02)  # let the robot report the final position
+        px = self._require(self._observe(time.monotonic()), "wrist tracking")
+        return px, self._require(self.link.positions_um(), "robot state") - before
+
+    @staticmethod
+    def _require(value: np.ndarray | None, what: str) -> np.ndarray:
+        if value is None:
+            raise RuntimeError(f"visual servo calibration needs {what}, which is unavailable")
+        return value
+
+    def calibrate(self) -> np.ndarray:
+        """Estimate each arm's image Jacobian from +-``calib_step_um`` moves on each axis.
+
+        Both arms move together (each arm's image motion depends only on its own move); every
+        move is undone. Robot motion is taken from ``/ravenstate``, not from what was sent.
+
+        Returns:
+            The Jacobians, pixels per micron ``[A, 2, 3]``.
+
+        Raises:
+            RuntimeError: when tracking, robot state or motion is unavailable.
+        """
+        cfg = self.config
+        px0 = self._require(self._observe(time.monotonic()), "wrist tracking")
+        moves = [[] for _ in range(self.num_arms)]
+        shifts = [[] for _ in range(self.num_arms)]
+        for axis in cfg.calib_axes:
+            for sign in (1.0, -1.0):
+                inc = np.zeros((self.num_arms, 3))
+                inc[:, axis] = sign * cfg.calib_step_um
+                px1, moved = self._move_and_measure(inc)
+                px2, back = self._move_and_measure(-inc)
+                for arm in range(self.num_arms):
+                    moves[arm] += [moved[arm], back[arm]]
+                    shifts[arm] += [px1[arm] - px0[arm], px2[arm] - px1[arm]]
+                px0 = px2
+        for arm in range(self.num_arms):
+            self.jacobian.fit(arm, np.array(moves[arm]), np.array(shifts[arm]))
+        self.link.set_image_jacobian(self.jacobian.matrix)
+        self._last = None
+        return self.jacobian.matrix.copy()
+
+    def increment_for(self, wrist_px: np.ndarray, desired_px: np.ndarray) -> np.ndarray:
+        """Proportional robot increment (microns ``[A, 3]``) towards ``desired_px`` (pixels)."""
+        cfg = self.config
+        inc = np.zeros((self.num_arms, 3))
+        for arm in range(self.num_arms):
+            step = self.jacobian.solve(
+                arm, cfg.gain * (desired_px[arm] - wrist_px[arm]), cfg.damping_px
+            )
+            norm = float(np.linalg.norm(step))
+            inc[arm] = step if norm <= cfg.max_update_um else step * (cfg.max_update_um / norm)
+        return inc
+
+    def _refine(self, wrist_px: np.ndarray) -> None:
+        pos = self.link.positions_um()
+        if pos is None:
+            return
+        if self._last is not None and self.config.broyden_rate > 0:
+            last_px, last_pos = self._last
+            for arm in range(self.num_arms):
+                move = pos[arm] - last_pos[arm]
+                if np.linalg.norm(move) >= self.config.min_motion_um:
+                    self.jacobian.refine(
+                        arm, move, wrist_px[arm] - last_px[arm], self.config.broyden_rate
+                    )
+            self.link.set_image_jacobian(self.jacobian.matrix)
+        self._last = (wrist_px.copy(), pos.copy())
+
+    def servo_to(self, desired_px: np.ndarray, period_s: float) -> ServoResult:
+        """Servo the wrists to ``desired_px`` (pixels ``[A, 2]``) for at most ``period_s`` seconds.
+
+        Returns:
+            The residual per arm and the last measurement. When tracking is lost the robot is
+            told to hold (the link's safety check refuses motion) and the servo returns.
+        """
+        if not self.jacobian.calibrated.all():
+            raise RuntimeError("call calibrate() before servo_to()")
+        desired = np.asarray(desired_px, dtype=np.float64)
+        self.link.start_period()
+        deadline = time.monotonic() + period_s
+        frames, after = 0, time.monotonic()
+        wrist = np.full((self.num_arms, 2), np.nan)
+        reason = None
+        while time.monotonic() < deadline:
+            px = self._observe(after)
+            after = time.monotonic()
+            if px is None:
+                self.link.command(np.zeros((self.num_arms, 3)))
+                wrist, reason = np.full((self.num_arms, 2), np.nan), "tracking lost"
+                break
+            frames += 1
+            wrist = px
+            self._refine(px)
+            if np.all(np.linalg.norm(desired - px, axis=1) <= self.config.tolerance_px):
+                self.link.command(np.zeros((self.num_arms, 3)))
+                break
+            self.link.command(self.increment_for(px, desired))
+        return ServoResult(
+            residual_px=np.linalg.norm(desired - wrist, axis=1),
+            wrist_px=wrist,
+            frames=frames,
+            reason=reason,
+        )
