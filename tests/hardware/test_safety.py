@@ -30,6 +30,7 @@ def inputs(**kw) -> SafetyInputs:
 def monitor(**kw) -> SafetyMonitor:
     kw.setdefault("robot_box_um", BOX_UM)
     kw.setdefault("workspace_px", SQUARE_PX)
+    kw.setdefault("margin_px", 0.0)
     return SafetyMonitor(SafetyLimits(**kw))
 
 

@@ -74,6 +74,11 @@ class SafetyEvent:
     count: int = 1
 
 
+def _whole(um: np.ndarray) -> np.ndarray:
+    """Whole microns toward zero, ignoring float round-off (10 x 100.3 is 1003, not 1002)."""
+    return np.trunc(np.round(um, 6))
+
+
 def ensure_node(name: str = "tissuerl") -> None:
     """Initialise this process's ROS node once (rospy allows one ``init_node`` per process).
 
@@ -291,7 +296,7 @@ class RavenLink:
         """
         inc = np.asarray(increment_um, dtype=np.float64).reshape(self.num_arms, 3)
         with self._lock:
-            self._pending = inc + (self._pending - np.trunc(self._pending))
+            self._pending = inc + (self._pending - _whole(self._pending))
 
     def move(self, increment_um: np.ndarray) -> None:
         """Add ``increment_um`` (microns ``[A, 3]``) to the motion still to send."""
@@ -307,7 +312,7 @@ class RavenLink:
     def wait_idle(self, timeout_s: float) -> bool:
         """Wait until no whole micron is left to send; False on timeout."""
         with self._lock:
-            return self._lock.wait_for(lambda: not np.any(np.abs(self._pending) >= 1.0), timeout_s)
+            return self._lock.wait_for(lambda: not np.any(_whole(self._pending)), timeout_s)
 
     def start_period(self) -> None:
         """Start a control period (refills the per-period safety budget)."""
@@ -359,7 +364,7 @@ class RavenLink:
         with self._lock:
             norm = np.linalg.norm(self._pending, axis=1, keepdims=True)
             scale = np.minimum(1.0, self.limits.max_step_um / np.maximum(norm, 1e-12))
-            wanted = np.trunc(self._pending * scale)
+            wanted = _whole(self._pending * scale)
             if not np.any(wanted):
                 return None
             allowed, reason = self.monitor.check(wanted, self.safety_inputs())

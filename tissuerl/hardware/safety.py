@@ -36,6 +36,8 @@ class SafetyLimits:
         tracking_timeout_s: wrist tracking older than this is lost: hold, seconds.
         require_tracking: hold when no wrist tracking is available. Disable only for moves that
             do not need the camera (for example a dry run that moves nothing).
+        margin_px: predicted wrists are kept this far inside ``workspace_px``, pixels (absorbs
+            the error of the estimated image Jacobian and tracking noise).
 
     Examples:
         >>> limits = SafetyLimits(robot_box_um=(((-5e4,) * 3, (5e4,) * 3),) * 2)
@@ -50,6 +52,7 @@ class SafetyLimits:
     state_timeout_s: float = 0.05
     tracking_timeout_s: float = 0.25
     require_tracking: bool = True
+    margin_px: float = 1.0
 
     def __post_init__(self) -> None:
         if self.max_step_um <= 0 or self.max_period_um <= 0:
@@ -234,7 +237,7 @@ class SafetyMonitor:
 
     def _image_fraction(self, arm: int, d: np.ndarray, inputs: SafetyInputs) -> tuple[float, str]:
         assert self._boxes_px is not None and inputs.wrist_px is not None
-        lo, hi = self._boxes_px[arm]
+        lo, hi = self._boxes_px[arm] + np.array([[1.0], [-1.0]]) * self.limits.margin_px
         px = np.asarray(inputs.wrist_px[arm], dtype=np.float64)
         if inputs.px_per_um is None:
             # Without a Jacobian the direction in the image is unknown: move only from inside.
