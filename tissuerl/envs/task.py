@@ -1,0 +1,186 @@
+"""The tissue-positioning task: configuration, workspace, episode start and reachable targets.
+
+The "task" layer of the scene/task/env split: episode logic over a :class:`TissueSim`, with the
+random state passed in explicitly (dm_control's ``initialize_episode(physics, random_state)``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from tissuerl.envs.scene import SceneConfig
+from tissuerl.envs.sim import TissueSim, step_period
+
+__all__ = ["TissueConfig", "TissueTask"]
+
+# The default scene of the task: a 13 x 13 lattice held at two interior patches, with the four
+# markers placed so that they move by tens of pixels while the wrists stay in their squares.
+_DEFAULT_SCENE = SceneConfig(
+    nodes=(13, 13),
+    grasp_uv=((4 / 12, 7 / 12), (8 / 12, 7 / 12)),
+    tissue_uv=((3 / 12, 4 / 12), (9 / 12, 4 / 12), (6 / 12, 5 / 12), (6 / 12, 10 / 12)),
+    stiffness=10.0,
+    grip_stiffness=100.0,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class TissueConfig:
+    """Everything that defines the simulated task; one source of truth for its defaults.
+
+    Args:
+        scene: the physical scene (lattice, grasp points, markers, camera).
+        control_period: seconds of simulated time per env step (the paper's 0.5 s).
+        max_step_px: bound on each wrist's commanded displacement per step, pixels.
+        workspace_half_px: half side of each wrist's square workspace, pixels, centred on the
+            wrist's rest position (the paper restricts the wrists to avoid occluding markers).
+        success_px2: the episode terminates below this total error, px² (the paper's 50).
+        max_steps: the episode is truncated after this many steps (the paper's 1,000).
+        target_settle_periods: control periods the scratch physics settles before a sampled
+            target is recorded.
+        stiffness_range: per-episode uniform range for the lattice stiffness, N/m, or None.
+        damping_range: per-episode uniform range for node damping, N s/m, or None.
+        grasp_jitter_nodes: per-episode random shift of each grasp point by up to this many
+            lattice nodes along each axis (0: fixed grasp points).
+        init_wrist_px: per-episode uniform random start offset of each wrist, pixels (0: the
+            tissue starts at rest with the wrists at their grasp points).
+        min_area_ratio: an element whose signed area falls below this fraction of its rest area
+            counts as inverted and ends the episode with :class:`TissueSimulationError`.
+    """
+
+    scene: SceneConfig = _DEFAULT_SCENE
+    control_period: float = 0.5
+    max_step_px: float = 10.0
+    workspace_half_px: float = 45.0
+    success_px2: float = 50.0
+    max_steps: int = 1000
+    target_settle_periods: int = 3
+    stiffness_range: tuple[float, float] | None = None
+    damping_range: tuple[float, float] | None = None
+    grasp_jitter_nodes: int = 0
+    init_wrist_px: float = 0.0
+    min_area_ratio: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("control_period", "max_step_px", "workspace_half_px", "success_px2"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"TissueConfig.{name} must be positive, got {getattr(self, name)}")
+        if self.max_steps < 1:
+            raise ValueError(f"TissueConfig.max_steps must be >= 1, got {self.max_steps}")
+        if self.init_wrist_px > self.workspace_half_px:
+            raise ValueError("TissueConfig.init_wrist_px must not exceed workspace_half_px")
+        for name in ("stiffness_range", "damping_range"):
+            rng = getattr(self, name)
+            if rng is not None and not (0 <= rng[0] <= rng[1]):
+                raise ValueError(f"TissueConfig.{name} must be (low, high) with 0 <= low <= high")
+
+    @property
+    def num_points(self) -> int:
+        """Number of tissue points (markers)."""
+        return len(self.scene.tissue_uv)
+
+    @property
+    def num_arms(self) -> int:
+        """Number of arms (grippers, wrists)."""
+        return len(self.scene.grasp_uv)
+
+    @property
+    def image_width(self) -> int:
+        """Camera image width, pixels."""
+        return self.scene.image_width
+
+    @property
+    def image_height(self) -> int:
+        """Camera image height, pixels."""
+        return self.scene.image_height
+
+
+class TissueTask:
+    """Episode logic over one simulated tissue.
+
+    Args:
+        config: the task configuration.
+    """
+
+    def __init__(self, config: TissueConfig) -> None:
+        self.config = config
+        self.sim = TissueSim(config.scene)
+        self._scene = config.scene
+        self.rest_wrist_px = self.sim.wrist_px()
+        self.rest_tissue_px = self.sim.tissue_px()
+        self.nsub = self.sim.substeps(config.control_period)
+
+    @property
+    def workspace_px(self) -> np.ndarray:
+        """Per-arm workspace ``[A, 2, 2]``: ``[[u_min, v_min], [u_max, v_max]]`` in pixels."""
+        h = self.config.workspace_half_px
+        return np.stack([self.rest_wrist_px - h, self.rest_wrist_px + h], axis=1)
+
+    def clip_to_workspace(self, wrist_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Clip desired wrist pixels into the workspace; returns (clipped pixels, was clipped)."""
+        ws = self.workspace_px
+        clipped = np.clip(wrist_px, ws[:, 0], ws[:, 1])
+        return clipped, np.any(np.abs(clipped - wrist_px) > 1e-9, axis=-1)
+
+    def initialize_episode(self, random_state: np.random.Generator) -> None:
+        """Apply per-episode randomisation and put the tissue in its starting state."""
+        cfg = self.config
+        if cfg.grasp_jitter_nodes > 0:
+            self._rebuild_with_jittered_grasp(random_state)
+        stiffness = damping = None
+        if cfg.stiffness_range is not None:
+            stiffness = random_state.uniform(*cfg.stiffness_range)
+        if cfg.damping_range is not None:
+            damping = random_state.uniform(*cfg.damping_range)
+        self.sim.set_params(stiffness=stiffness, damping=damping)
+        self.sim.reset()
+        if cfg.init_wrist_px > 0:
+            offset = random_state.uniform(
+                -cfg.init_wrist_px, cfg.init_wrist_px, size=self.rest_wrist_px.shape
+            )
+            self.settle_at(self.rest_wrist_px + offset)
+
+    def _rebuild_with_jittered_grasp(self, random_state: np.random.Generator) -> None:
+        base = self.config.scene
+        nx, ny = base.nodes
+        j = self.config.grasp_jitter_nodes
+        shifted = []
+        for u, v in base.grasp_uv:
+            du, dv = random_state.integers(-j, j + 1, size=2)
+            shifted.append((u + du / (nx - 1), v + dv / (ny - 1)))
+        scene = dataclasses.replace(base, grasp_uv=tuple(shifted))
+        if scene != self._scene:
+            self.sim.close()
+            self.sim = TissueSim(scene)
+            self._scene = scene
+            self.rest_wrist_px = self.sim.wrist_px()
+            self.rest_tissue_px = self.sim.tissue_px()
+
+    def settle_at(self, wrist_px: np.ndarray, sim: TissueSim | None = None) -> None:
+        """Drive the wrists to pixels over one period, then hold them while the tissue settles."""
+        sim = self.sim if sim is None else sim
+        target = sim.wrist_mocap_for_px(self.clip_to_workspace(wrist_px)[0])
+        for _ in range(1 + self.config.target_settle_periods):
+            step_period([sim], [target], self.nsub)
+
+    def sample_target(self, random_state: np.random.Generator) -> np.ndarray:
+        """A reachable target: where the tissue points settle for a random wrist placement.
+
+        The grippers are driven to a uniformly random position in their workspaces from the
+        rest state; the episode's own state is saved first and restored after, so it is
+        untouched.
+
+        Returns:
+            Target tissue-point pixels, ``[P, 2]``.
+        """
+        ws = self.workspace_px
+        wrist = random_state.uniform(ws[:, 0], ws[:, 1])
+        saved = self.sim.get_state()
+        try:
+            self.sim.reset()
+            self.settle_at(wrist)
+            return self.sim.tissue_px()
+        finally:
+            self.sim.set_state(saved)
