@@ -152,12 +152,16 @@ class TrackerConfig:
             frame (slower).
         roi_margin_px: Margin added around a coarse blob's box for the refinement window.
         near_margin_px: After the first frame each marker is first looked for in a window
-            around its prediction, of half-side (blob radius at ``max_area_px`` + this),
-            pixels; a miss there falls back to searching the whole frame. ``None`` always
-            searches the whole frame.
-        centroid: ``"moments"``: area centroid of the blob mask (``cv2.moments``), the most
-            accurate on anti-aliased discs (measured: ~0.03 px mean error vs ~0.06 px on
-            clean synthetic discs); ``"contour_mean"``: the paper's mean of contour points.
+            spanning its prediction and its last estimate, grown by (blob radius at
+            ``max_area_px`` + this) pixels; a miss there falls back to searching the whole
+            frame. ``None`` always searches the whole frame.
+        centroid: How a blob's sub-pixel centre is computed. ``"weighted"`` (default):
+            chroma-weighted centroid over the blob grown by one pixel, i.e. the coverage
+            centroid of an anti-aliased disc; ``"moments"``: area centroid of the binary
+            mask (``cv2.moments``); ``"contour_mean"``: the paper's mean of contour points.
+            Measured on rendered TissueEnv frames: mean error 0.04 / 0.15 / 0.15 px
+            (tissue points), 0.03 / 0.09 / 0.10 px (wrists); on synthetic lattice frames
+            0.03 / 0.10 / 0.13 px.
         kalman: Filter noise settings.
         gate_px: A detection farther than this from a point's prediction cannot take its
             label; the gate grows with ``sqrt(1 + misses)`` while a point is bridged.

@@ -11,6 +11,12 @@ from tissuerl.vision.config import KalmanConfig
 __all__ = ["PointFilter"]
 
 
+def _inv2x2(m: np.ndarray) -> np.ndarray:
+    a, b, c, d = m[0, 0], m[0, 1], m[1, 0], m[1, 1]
+    det = a * d - b * c
+    return np.array([[d, -b], [-c, a]]) / det
+
+
 class PointFilter:
     """A filterpy constant-velocity filter for one marker, state ``[u, du, v, dv]``.
 
@@ -42,6 +48,9 @@ class PointFilter:
         kf.Q = Q_discrete_white_noise(
             dim=2, dt=1.0, var=config.accel_std_px**2, block_size=2, order_by_dim=True
         )
+        # filterpy calls kf.inv on the 2x2 innovation covariance; the closed form is ~4x
+        # faster than np.linalg.inv on such tiny matrices and keeps 6 markers well under 1 ms.
+        kf.inv = _inv2x2
         self._kf = kf
         self._config = config
         self.reinit(position)

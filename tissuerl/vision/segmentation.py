@@ -132,9 +132,11 @@ class Segmenter:
         Args:
             image: HxWx3 uint8 RGB frame.
             near: Optional per class [N, 2] positions (pixels) where its N markers are
-                expected, e.g. a tracker's predictions. The class is then segmented only in
-                small windows around them, which is ~3x cheaper; if a window holds no valid
-                blob, or its blob runs into the window's edge, the whole frame is searched.
+                expected, e.g. a tracker's predictions, or [N, K, 2] with K candidate
+                positions per marker (prediction first, then e.g. the last estimate). The
+                class is then segmented only in small windows around them (covering all K),
+                which is ~3x cheaper; if a window holds no valid blob, or its blob runs
+                into the window's edge, the whole frame is searched.
 
         Returns:
             Per class name, the blobs whose area lies within the class's limits.
@@ -177,19 +179,22 @@ class Segmenter:
     def _search_near(self, image, cls: ColorClass, pts: np.ndarray, w: int, h: int):
         """Blobs in windows around ``pts``, or None when the whole frame must be searched."""
         half = int(np.ceil(np.sqrt(cls.max_area_px / np.pi))) + self.config.near_margin_px
+        if pts.ndim == 2:
+            pts = pts[:, None, :]
+        if not np.isfinite(pts).all():
+            return None
         found = []
-        for u, v in pts:
-            if not (np.isfinite(u) and np.isfinite(v)):
-                return None
-            x0, y0 = max(0, int(u) - half), max(0, int(v) - half)
-            x1, y1 = min(w, int(u) + half + 1), min(h, int(v) + half + 1)
+        for group in pts:
+            lo, hi = group.min(axis=0), group.max(axis=0)
+            x0, y0 = max(0, int(lo[0]) - half), max(0, int(lo[1]) - half)
+            x1, y1 = min(w, int(hi[0]) + half + 1), min(h, int(hi[1]) + half + 1)
             if x1 - x0 < 3 or y1 - y0 < 3:
                 return None
-            blob = self._refine(image, cls, x0, y0, x1, y1, (u, v))
+            blob = self._refine(image, cls, x0, y0, x1, y1, group[0])
             if blob is None or blob[2]:
                 return None
             if any(abs(blob[0][0] - o[0][0]) + abs(blob[0][1] - o[0][1]) <= 1.0 for o in found):
-                return None  # two predictions on one blob: let the full search sort it out
+                return None  # two markers on one blob: let the full search sort it out
             found.append(blob)
         return found
 

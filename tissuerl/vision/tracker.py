@@ -148,7 +148,9 @@ class MarkerTracker:
             pred = self._predict(tr)
             # Every point seen last frame: look for each one next to its prediction first.
             if pred is not None and self.config.near_margin_px is not None and not tr.misses.any():
-                near[name] = pred
+                # Windows span prediction and last estimate: under random actions the
+                # velocity is a poor guess and the marker may land near either.
+                near[name] = np.stack([pred, tr.last], axis=1)
         blobs = self.segmenter.detect(image, near)
         positions, found, lost, measured = {}, {}, {}, {}
         for name, tr in self._tracks.items():
