@@ -25,6 +25,9 @@ class KinematicLink:
     def positions_um(self):
         return self.pos.copy()
 
+    def positions_at(self, t_s):
+        return self.pos.copy()
+
     def set_tracking(self, wrist_px, measured_s):
         self.tracked.append(wrist_px)
 
@@ -33,6 +36,9 @@ class KinematicLink:
 
     def command(self, increment_um):
         self.pos = self.pos + np.trunc(increment_um)
+
+    def sent_since_um(self, t_s):
+        return np.zeros((2, 3))  # commands apply instantly: nothing is in flight
 
     def wait_idle(self, timeout_s):
         return True

@@ -142,6 +142,7 @@ class RavenLink:
         self._track_s = -np.inf
         self._px_per_um: np.ndarray | None = None
         self._moved_since_track = np.zeros((num_arms, 3))
+        self._positions: collections.deque[tuple[float, np.ndarray]] = collections.deque(maxlen=500)
         self._history: collections.deque[tuple[float, np.ndarray]] = collections.deque(maxlen=2000)
         self._events: list[SafetyEvent] = []
         self._seq = 0
@@ -258,6 +259,7 @@ class RavenLink:
         state = state_from_msg(msg, time.monotonic())
         with self._lock:
             self._state = state
+            self._positions.append((state.received_s, state.pos_um))
             self._lock.notify_all()
 
     @property
@@ -269,6 +271,17 @@ class RavenLink:
         """Last reported wrist positions, microns ``[A, 3]``, or None."""
         state = self._state
         return None if state is None else state.pos_um[: self.num_arms].copy()
+
+    def positions_at(self, t_s: float) -> np.ndarray | None:
+        """Wrist positions (microns ``[A, 3]``) last reported at or before ``t_s`` (monotonic s).
+
+        Pairs an image with the robot position it shows, for refining the image Jacobian.
+        """
+        with self._lock:
+            for received_s, pos in reversed(self._positions):
+                if received_s <= t_s:
+                    return pos[: self.num_arms].copy()
+            return None
 
     def set_tracking(self, wrist_px: np.ndarray | None, measured_s: float) -> None:
         """Report tracked wrist pixels ``[A, 2]`` measured at ``measured_s`` (monotonic s).
@@ -282,6 +295,12 @@ class RavenLink:
             self._moved_since_track = (
                 np.sum(moved, axis=0) if moved else np.zeros((self.num_arms, 3))
             )
+
+    def sent_since_um(self, t_s: float) -> np.ndarray:
+        """Sum of the increments sent after ``t_s`` (monotonic s), microns ``[A, 3]``."""
+        with self._lock:
+            moved = [inc for t, inc in self._history if t > t_s]
+        return np.sum(moved, axis=0) if moved else np.zeros((self.num_arms, 3))
 
     def set_image_jacobian(self, px_per_um: np.ndarray) -> None:
         """Image Jacobian per arm, pixels per micron ``[A, 2, 3]``, for the image-space check."""

@@ -29,8 +29,10 @@ WristMeasure = Callable[[float, float], tuple[np.ndarray | None, float]]
 
 class _Link(Protocol):  # the part of RavenLink the servo uses (keeps the servo testable)
     def positions_um(self) -> np.ndarray | None: ...
+    def positions_at(self, t_s: float) -> np.ndarray | None: ...
     def set_tracking(self, wrist_px: np.ndarray | None, measured_s: float) -> None: ...
     def set_image_jacobian(self, px_per_um: np.ndarray) -> None: ...
+    def sent_since_um(self, t_s: float) -> np.ndarray: ...
     def command(self, increment_um: np.ndarray) -> None: ...
     def wait_idle(self, timeout_s: float) -> bool: ...
     def start_period(self) -> None: ...
@@ -164,18 +166,52 @@ class VisualServo:
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (wrist_px, pos_um)
 
     def _observe(self, after_s: float) -> np.ndarray | None:
+        return self._observe_at(after_s)[0]
+
+    def _observe_at(self, after_s: float) -> tuple[np.ndarray | None, float]:
         px, measured_s = self.measure(after_s, self.config.frame_timeout_s)
         self.link.set_tracking(px, measured_s)
-        return None if px is None else np.asarray(px, dtype=np.float64)
+        return (None if px is None else np.asarray(px, dtype=np.float64)), measured_s
 
     def _move_and_measure(self, increment_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Move by ``increment_um`` closed-loop on ``/ravenstate`` (the robot's queue-1
+        subscriber drops messages that arrive in bursts), then measure the wrists."""
         before = self._require(self.link.positions_um(), "robot state")
-        self.link.command(increment_um)
-        if not self.link.wait_idle(2.0):
-            raise RuntimeError("calibration move did not complete: is the robot in PEDAL_DN?")
-        time.sleep(0.02)  # let the robot report the final position
+        target = before + np.trunc(increment_um)
+        for _ in range(5):
+            self.link.start_period()  # each calibration move gets its own per-period budget
+            remaining = target - self._settled_position()
+            if np.all(np.abs(remaining) < 2.0):
+                break
+            self.link.command(remaining)
+            if not self.link.wait_idle(2.0):
+                break
+        moved = self._settled_position() - before
+        if np.any(np.abs(moved - np.trunc(increment_um)) > 0.25 * np.abs(increment_um).max()):
+            raise RuntimeError(
+                f"calibration move of {np.abs(increment_um).max():.0f} um was not carried out "
+                f"(moved {np.round(moved).tolist()} um): {self._why_not()}"
+            )
         px = self._require(self._observe(time.monotonic()), "wrist tracking")
-        return px, self._require(self.link.positions_um(), "robot state") - before
+        return px, moved
+
+    def _settled_position(self, quiet_s: float = 0.06, timeout_s: float = 1.0) -> np.ndarray:
+        """Robot position once it has not changed for ``quiet_s`` (commands may be in flight)."""
+        pos = self._require(self.link.positions_um(), "robot state")
+        since, deadline = time.monotonic(), time.monotonic() + timeout_s
+        while time.monotonic() - since < quiet_s and time.monotonic() < deadline:
+            time.sleep(0.005)
+            now = self._require(self.link.positions_um(), "robot state")
+            if np.any(now != pos):
+                pos, since = now, time.monotonic()
+        return pos
+
+    def _why_not(self) -> str:
+        hold = getattr(self.link, "hold_reason", lambda: None)()
+        events = getattr(self.link, "events", [])
+        if hold:
+            return hold
+        return events[-1].reason if events else "the robot did not follow (is it in PEDAL_DN?)"
 
     @staticmethod
     def _require(value: np.ndarray | None, what: str) -> np.ndarray:
@@ -227,8 +263,8 @@ class VisualServo:
             inc[arm] = step if norm <= cfg.max_update_um else step * (cfg.max_update_um / norm)
         return inc
 
-    def _refine(self, wrist_px: np.ndarray) -> None:
-        pos = self.link.positions_um()
+    def _refine(self, wrist_px: np.ndarray, measured_s: float) -> None:
+        pos = self.link.positions_at(measured_s)  # the position the image shows
         if pos is None:
             return
         if self._last is not None and self.config.broyden_rate > 0:
@@ -258,7 +294,7 @@ class VisualServo:
         wrist = np.full((self.num_arms, 2), np.nan)
         reason = None
         while time.monotonic() < deadline:
-            px = self._observe(after)
+            px, measured_s = self._observe_at(after)
             after = time.monotonic()
             if px is None:
                 self.link.command(np.zeros((self.num_arms, 3)))
@@ -266,11 +302,17 @@ class VisualServo:
                 break
             frames += 1
             wrist = px
-            self._refine(px)
-            if np.all(np.linalg.norm(desired - px, axis=1) <= self.config.tolerance_px):
+            self._refine(px, measured_s)
+            # Smith-predictor style: count motion already sent but not yet in the image, so
+            # camera and command latency do not make the proportional loop overshoot.
+            ahead = np.einsum(
+                "aij,aj->ai", self.jacobian.matrix, self.link.sent_since_um(measured_s)
+            )
+            predicted = px + ahead
+            if np.all(np.linalg.norm(desired - predicted, axis=1) <= self.config.tolerance_px):
                 self.link.command(np.zeros((self.num_arms, 3)))
                 break
-            self.link.command(self.increment_for(px, desired))
+            self.link.command(self.increment_for(predicted, desired))
         return ServoResult(
             residual_px=np.linalg.norm(desired - wrist, axis=1),
             wrist_px=wrist,
