@@ -248,3 +248,21 @@ def test_bad_configuration_and_actions_fail_clearly(env):
     td["action"] = torch.tensor([[float("nan"), 0.0], [0.0, 0.0]])
     with pytest.raises(ValueError, match="non-finite"):
         env.step(td)
+
+
+def test_vision_observation_source_tracks_the_rendered_markers():
+    env = TissueEnv(seed=5, obs_source="vision")
+    check_env_specs(env, seed=5)
+    td = env.reset()
+    assert env.from_pixels and "pixels" in td.keys()
+    worst = 0.0
+    for a in _actions(5, seed=5):
+        td["action"] = a
+        td = env.step(td)["next"]
+        assert td["tracking_ok"].item() and td["tissue_found"].all() and td["robot_found"].all()
+        exact = env.tasks[0].sim
+        worst = max(worst, np.abs(td["tissue_px"].numpy() - exact.tissue_px()).max())
+        worst = max(worst, np.abs(td["robot_px"].numpy() - exact.wrist_px()).max())
+    assert worst < 0.5, worst
+    with pytest.raises(ValueError, match="obs_source"):
+        TissueEnv(obs_source="camera")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import mujoco
 import mujoco.rollout
 import numpy as np
@@ -13,6 +15,9 @@ from torchrl.envs import EnvBase
 from tissuerl.costs import is_success, total_error
 from tissuerl.envs.sim import TissueSimulationError, step_period
 from tissuerl.envs.task import TissueConfig, TissueTask
+
+if TYPE_CHECKING:
+    from tissuerl.vision import TrackerConfig
 
 __all__ = ["TissueEnv"]
 
@@ -43,6 +48,11 @@ class TissueEnv(EnvBase):
     - ``servo_residual_px`` ``[*B, A]``: distance of each wrist from its desired pixel after
       the servo, pixels.
     - ``pixels`` ``[*B, H, W, 3]`` uint8 RGB, with ``from_pixels=True``.
+    - With ``obs_source="vision"``, ``tissue_px`` and ``robot_px`` are what
+      :class:`~tissuerl.vision.VisionTransform` tracks in the rendered frames (colour
+      segmentation and Kalman filtering), and ``tissue_found`` ``[*B, P]``, ``robot_found``
+      ``[*B, A]`` and ``tracking_ok`` ``[*B, 1]`` (bool) are added. ``error_px2``, the reward
+      and termination stay the simulator's ground truth.
 
     ## Reward
     ``-total_error(tissue_px, target_px)`` in px²: minus the sum over tissue points of the
@@ -63,6 +73,10 @@ class TissueEnv(EnvBase):
     Args:
         config: task configuration (``TissueConfig()`` by default).
         from_pixels: also render the camera into ``pixels``.
+        obs_source: ``"state"``: marker positions are the exact projection; ``"vision"``: they
+            are tracked in the rendered frames (implies ``from_pixels=True``).
+        tracker_config: tracker settings for ``obs_source="vision"`` (default: green tissue
+            points and blue wrists, counts from the task).
         batch_size: ``()`` for one tissue or ``[B]`` for B tissues stepped together on native
             threads (``mujoco.rollout``).
         num_threads: threads for batched stepping (default: 2, this machine's cores).
@@ -84,6 +98,8 @@ class TissueEnv(EnvBase):
         config: TissueConfig | None = None,
         *,
         from_pixels: bool = False,
+        obs_source: str = "state",
+        tracker_config: TrackerConfig | None = None,
         batch_size: tuple[int, ...] | torch.Size = (),
         num_threads: int = 2,
         seed: int | None = None,
@@ -94,7 +110,20 @@ class TissueEnv(EnvBase):
             raise ValueError(f"TissueEnv supports batch_size () or [B], got {tuple(batch_size)}")
         super().__init__(device=device, batch_size=batch_size)
         self.config = config if config is not None else TissueConfig()
-        self.from_pixels = from_pixels
+        if obs_source not in ("state", "vision"):
+            raise ValueError(f"obs_source must be 'state' or 'vision', got {obs_source!r}")
+        self.obs_source = obs_source
+        self.from_pixels = from_pixels or obs_source == "vision"
+        self._vision = None
+        if obs_source == "vision":
+            # Imported here so that state-only use never loads the vision stack.
+            from tissuerl.vision import TrackerConfig as _TrackerConfig
+            from tissuerl.vision import VisionTransform
+
+            tracker_config = tracker_config or _TrackerConfig.for_counts(
+                self.config.num_points, self.config.num_arms
+            )
+            self._vision = VisionTransform(tracker_config, expected_from="state")
         n = batch_size.numel()
         self.tasks = [TissueTask(self.config) for _ in range(n)]
         self._steps = np.zeros(n, dtype=np.int64)
@@ -157,6 +186,8 @@ class TissueEnv(EnvBase):
                 shape=(*bs, cfg.image_height, cfg.image_width, 3),
                 dtype=torch.uint8,
             )
+        if self._vision is not None:
+            obs = self._vision.transform_observation_spec(obs)
         self.observation_spec = obs
         self.action_spec = Bounded(
             low=-cfg.max_step_px, high=cfg.max_step_px, shape=(*bs, a, 2), dtype=torch.float32
@@ -191,7 +222,14 @@ class TissueEnv(EnvBase):
             self._steps[i] = 0
             self._last_clipped[i] = False
             self._last_residual[i] = 0.0
-        return self._observation(done=False)
+        obs = self._observation(done=False)
+        if self._vision is not None:
+            reset_in = TensorDict(
+                {"_reset": torch.as_tensor(mask).reshape(*self.batch_size, 1)},
+                batch_size=self.batch_size,
+            )
+            obs = self._vision._reset(reset_in, obs)
+        return obs
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n, a = len(self.tasks), self.num_arms
@@ -213,7 +251,8 @@ class TissueEnv(EnvBase):
             self._check_valid(i, task)
             self._last_residual[i] = np.linalg.norm(task.sim.wrist_px() - desired[i], axis=-1)
         self._steps += 1
-        return self._observation(done=True)
+        obs = self._observation(done=True)
+        return obs if self._vision is None else self._vision(obs)
 
     def _check_valid(self, i: int, task: TissueTask) -> None:
         if not np.all(np.isfinite(task.sim.data.qpos)):
