@@ -254,7 +254,7 @@ def test_vision_observation_source_tracks_the_rendered_markers():
     env = TissueEnv(seed=5, obs_source="vision")
     check_env_specs(env, seed=5)
     td = env.reset()
-    assert env.from_pixels and "pixels" in td.keys()
+    assert env.from_pixels and "pixels" in td
     worst = 0.0
     for a in _actions(5, seed=5):
         td["action"] = a
