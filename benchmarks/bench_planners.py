@@ -1,0 +1,148 @@
+"""Planner speed: tissuerl's RandomShooting against torchrl's CEMPlanner on the same network.
+
+Times one planning call (one control period) at the paper's robot settings (10,000 candidates,
+H = 12) and simulation settings (5,000, H = 5) over the default ``TissueDynamics``; beside it,
+torchrl's ``CEMPlanner`` with ``optim_steps=1`` (one round of sampling and scoring, i.e.
+random shooting) and the same candidates, horizon and network over a ``ModelBasedEnvBase``.
+Prints the medians, their ratio and the peak resident memory added by our planner.
+
+Run:  python benchmarks/bench_planners.py            (2 threads, as on the target machine)
+      python benchmarks/bench_planners.py --threads 1 --repeats 50
+Goals (2-core machine): RandomShooting median <= 5 ms at 10,000 x 12, >= 4x faster than the
+torchrl path, < 200 MB added. Timings on a shared machine vary: the load average is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import time
+
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs.model_based import ModelBasedEnvBase
+from torchrl.modules.planners import CEMPlanner
+
+from tissuerl.costs import total_error
+from tissuerl.models import TissueDynamics
+from tissuerl.planners import RandomShooting
+
+P, A = 4, 2
+TISSUE = torch.tensor([[300.0, 250.0], [340.0, 250.0], [300.0, 290.0], [340.0, 290.0]])
+ROBOT = torch.tensor([[260.0, 300.0], [380.0, 300.0]])
+WORKSPACE = torch.stack([torch.stack([ROBOT[a] - 45, ROBOT[a] + 45]) for a in range(A)])
+
+
+class TissueModelEnv(ModelBasedEnvBase):
+    """The tissue model as a torchrl model-based env: what ``CEMPlanner`` plans over."""
+
+    def __init__(self, model: TissueDynamics, max_step_px: float = 10.0) -> None:
+        world = TensorDictSequential(
+            model,  # reads tissue_px, robot_px, action; writes tissue_px (out_key at the root)
+            TensorDictModule(
+                lambda r, a: r + a.reshape(r.shape),
+                in_keys=["robot_px", "action"],
+                out_keys=["robot_px"],
+            ),
+            TensorDictModule(
+                lambda t, g: -total_error(t, g).unsqueeze(-1),
+                in_keys=["tissue_px", "target_px"],
+                out_keys=["reward"],
+            ),
+        )
+        super().__init__(world)
+        obs = Composite(
+            tissue_px=Unbounded((P, 2)), robot_px=Unbounded((A, 2)), target_px=Unbounded((P, 2))
+        )
+        self.observation_spec = obs
+        self.state_spec = obs.clone()
+        # Flat [2A]: CEMPlanner indexes its plan as actions[..., t, :], i.e. it assumes a 1-D
+        # action; TissueDynamics flattens the input anyway.
+        self.action_spec = Bounded(-max_step_px, max_step_px, (2 * A,))
+        self.reward_spec = Unbounded((1,))
+
+    def _reset(self, tensordict=None, **kwargs):
+        out = TensorDict(
+            tissue_px=TISSUE.clone(), robot_px=ROBOT.clone(), target_px=TISSUE + 8.0, batch_size=[]
+        )
+        return out if tensordict is None else tensordict.update(out)
+
+
+def timed(fn, repeats: int, warmup: int = 3) -> list[float]:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--torchrl-repeats", type=int, default=5)
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    dev = torch.device(args.device)
+    model = TissueDynamics(P, A, seed=0, device=dev)
+    obs = (TISSUE[None].to(dev), ROBOT[None].to(dev), (TISSUE + 8.0)[None].to(dev))
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    print(
+        f"torch {torch.__version__}, threads {torch.get_num_threads()}, device {dev}, "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
+
+    results = {}
+    base_rss = peak_rss_mb()
+    for n, h in [(10_000, 12), (5_000, 5)]:
+        planner = RandomShooting(
+            model,
+            num_candidates=n,
+            horizon=h,
+            step_px=5.0,
+            workspace_px=WORKSPACE,
+            seed=0,
+            device=dev,
+        )
+
+        def call(planner=planner):
+            planner.plan(*obs)
+            sync()
+
+        t = timed(call, args.repeats)
+        results[(n, h)] = t
+        print(
+            f"RandomShooting N={n:>6} H={h:>2}: median {statistics.median(t) * 1e3:7.2f} ms  "
+            f"min {min(t) * 1e3:6.2f} ms  (h* = {int(planner.last_horizon)})"
+        )
+    added = peak_rss_mb() - base_rss
+    print(f"peak resident memory added by RandomShooting: {added:.1f} MB")
+
+    if dev.type == "cpu":
+        env = TissueModelEnv(TissueDynamics(P, A, seed=0, out_key="tissue_px"))
+        td = env.reset()
+        for n, h in [(10_000, 12), (5_000, 5)]:
+            cem = CEMPlanner(env, planning_horizon=h, optim_steps=1, num_candidates=n, top_k=10)
+            t = timed(lambda cem=cem: cem(td.clone()), args.torchrl_repeats, warmup=1)
+            ours = statistics.median(results[(n, h)])
+            print(
+                f"torchrl CEMPlanner(optim_steps=1) N={n:>6} H={h:>2}: median "
+                f"{statistics.median(t) * 1e3:7.2f} ms  -> RandomShooting is "
+                f"{statistics.median(t) / ours:5.1f}x faster"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,127 @@
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+from tissuerl.models import DynamicsTrainer, TissueDynamics, TissueDynamicsEnsemble, r2_score
+
+
+def _transitions(n: int, seed: int, num_points: int = 4, num_arms: int = 2) -> TensorDict:
+    """Synthetic transitions whose velocity is a smooth function of state and input."""
+    g = torch.Generator().manual_seed(seed)
+    tissue = torch.rand(n, num_points, 2, generator=g) * 200 + 150
+    robot = torch.rand(n, num_arms, 2, generator=g) * 200 + 150
+    action = (torch.randint(-1, 2, (n, num_arms, 2), generator=g) * 5).float()
+    mix = torch.randn(num_points * 2, num_arms * 2, generator=g) * 0.3
+    vel = action.reshape(n, -1) @ mix.T
+    vel = vel * (1 + 0.002 * (tissue.reshape(n, -1) - 250))  # state-dependent gain
+    nxt = TensorDict(
+        tissue_px=tissue + vel.reshape(n, num_points, 2), robot_px=robot + action, batch_size=[n]
+    )
+    return TensorDict(tissue_px=tissue, robot_px=robot, action=action, next=nxt, batch_size=[n])
+
+
+def test_shapes_keys_and_paper_defaults():
+    model = TissueDynamics(num_points=4, num_arms=2, seed=0)
+    linears = model.linear_layers()
+    assert [(m.in_features, m.out_features) for m in linears] == [(16, 12), (12, 12), (12, 8)]
+    assert isinstance(model.net[1], torch.nn.ReLU)
+    td = _transitions(5, 0).exclude("next")
+    out = model(td)
+    assert out["next", "tissue_px"].shape == (5, 4, 2)
+    other = TissueDynamics(num_points=3, num_arms=1, hidden_sizes=(7,), seed=0)
+    assert other.linear_layers()[0].in_features == 3 * 2 + 4
+    root = TissueDynamics(seed=0, out_key="tissue_px")
+    assert root.out_keys == ["tissue_px"]
+
+
+def test_seeded_init_is_normal_and_repeatable():
+    a, b = TissueDynamics(seed=1), TissueDynamics(seed=1)
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    assert not torch.equal(TissueDynamics(seed=2).net[0].weight, a.net[0].weight)
+    w = TissueDynamics(seed=0, hidden_sizes=(2000,), init_std=0.5).net[0].weight
+    assert w.std().item() == pytest.approx(0.5, rel=0.05)
+    assert w.mean().abs().item() < 0.02
+
+
+def test_fused_layers_equal_velocity_with_normalisation():
+    model = TissueDynamics(seed=0)
+    data = _transitions(300, 1)
+    feats = model.features(data["tissue_px"], data["robot_px"], data["action"])
+    model.fit_normalization(feats, data["next", "tissue_px"] - data["tissue_px"])
+    weights, biases, act = model.fused_layers()
+    x = feats[:20]
+    for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
+        x = x @ w.T + b
+        if i < len(weights) - 1:
+            x = torch.relu(x)
+    expected = model.velocity(data["tissue_px"][:20], data["robot_px"][:20], data["action"][:20])
+    torch.testing.assert_close(x.view(20, 4, 2), expected, rtol=1e-4, atol=1e-4)
+
+
+def test_normalisation_is_saved_with_state_dict():
+    model = TissueDynamics(seed=0)
+    model.fit_normalization(torch.randn(50, 16) * 10 + 3, torch.randn(50, 8))
+    clone = TissueDynamics(seed=5)
+    clone.load_state_dict(model.state_dict())
+    x = (torch.rand(3, 4, 2), torch.rand(3, 2, 2), torch.rand(3, 2, 2))
+    torch.testing.assert_close(clone.velocity(*x), model.velocity(*x))
+    assert bool(clone.input_norm.fitted)
+
+
+def test_trainer_learns_and_generalises():
+    data = _transitions(3000, 2)
+    rb = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(3000), generator=torch.Generator().manual_seed(0)
+    )
+    rb.extend(data[:2500])
+    model = TissueDynamics(seed=0)
+    trainer = DynamicsTrainer(model, rb)
+    assert trainer.batch_size == 200
+    assert trainer.optimizer.param_groups[0]["lr"] == 0.01
+    losses = trainer.train(800)
+    assert sum(losses[-50:]) / 50 < 0.2 * sum(losses[:10]) / 10
+    held = data[2500:]
+    pred = model.velocity(held["tissue_px"], held["robot_px"], held["action"])
+    assert r2_score(pred.detach(), held["next", "tissue_px"] - held["tissue_px"]) > 0.95
+
+
+def test_ensemble_mean_spread_and_fused_mean():
+    ens = TissueDynamicsEnsemble(num_models=3, seed=0)
+    data = _transitions(400, 3)
+    rb = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(400), generator=torch.Generator().manual_seed(1)
+    )
+    rb.extend(data)
+    DynamicsTrainer(ens, rb).train(50)
+    x = (data["tissue_px"][:10], data["robot_px"][:10], data["action"][:10])
+    mean, std = ens.velocity_stats(*x)
+    singles = torch.stack([m.velocity(*x) for m in ens.members])
+    torch.testing.assert_close(mean, singles.mean(0))
+    assert (std > 0).all()
+    # Fused (block-diagonal) layers reproduce the ensemble mean exactly.
+    weights, biases, _ = ens.fused_layers()
+    h = ens.members[0].features(*x)
+    for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
+        h = h @ w.T + b
+        if i < len(weights) - 1:
+            h = torch.relu(h)
+    torch.testing.assert_close(h.view(10, 4, 2), mean.detach(), rtol=1e-4, atol=1e-4)
+    out = ens(data[:4].exclude("next"))
+    assert out["next", "tissue_px_std"].shape == (4, 4, 2)
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_model_and_trainer_on_cuda():
+    data = _transitions(500, 4)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(500, device="cuda"))
+    rb.extend(data.to("cuda"))
+    model = TissueDynamics(seed=0, device="cuda")
+    DynamicsTrainer(model, rb).train(20)
+    assert model.velocity(
+        *(data[:3].to("cuda")[k] for k in ("tissue_px", "robot_px", "action"))
+    ).is_cuda

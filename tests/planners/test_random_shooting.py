@@ -1,0 +1,170 @@
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import LinearToy, enumerate_best
+from tensordict import TensorDict
+
+from tissuerl.costs import total_error
+from tissuerl.models import TissueDynamics
+from tissuerl.planners import MOVES, CandidateRollout, RandomShooting, StepSchedule
+
+
+def _target(toy, scene, joint_moves, step):
+    """A target reached by a given joint-move sequence from the scene's start."""
+    t, r = scene["tissue"].clone(), scene["robot"].clone()
+    for m in joint_moves:
+        new_r = r + MOVES[torch.tensor(m)] * step
+        t = t + toy.velocity(t, r, new_r - r)
+        r = new_r
+    return t
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_finds_enumerated_optimum(toy, scene, fast):
+    # Target between reachable points, so the optimum is unique and not an exact hit.
+    target = _target(toy, scene, [(2, 3), (2, 0)], 5.0) + torch.tensor([1.5, -0.7])
+    horizon = 2
+    model = toy.as_dynamics() if fast else toy
+    planner = RandomShooting(model, num_candidates=8000, horizon=horizon, step_px=5.0, seed=0)
+    action = planner.plan(scene["tissue"][None], scene["robot"][None], target[None])
+    cost, h_star, moves = enumerate_best(toy, scene["tissue"], scene["robot"], target, 5.0, horizon)
+    assert planner.last_cost.item() == pytest.approx(cost, rel=1e-4, abs=1e-3)
+    assert int(planner.last_horizon) == h_star
+    # The toy commutes (moves in either order cost the same): compare where the wrists end.
+    torch.testing.assert_close(MOVES[planner.last_moves[0, :h_star]].sum(0), MOVES[moves].sum(0))
+    torch.testing.assert_close(action[0], planner.last_plan[0, 0])
+
+
+def test_stops_early_when_more_steps_hurt(scene):
+    # A constant drift pushes the tissue away every step: after the one move that reaches the
+    # target, any longer plan predicts a higher cost, so h* = 1 < H.
+    g = torch.Generator().manual_seed(1)
+    drift = torch.full((8,), 0.8)
+    toy = LinearToy(torch.randn(8, 4, generator=g) * 0.6, drift)
+    target = _target(toy, scene, [(2, 4)], 5.0)
+    planner = RandomShooting(toy.as_dynamics(), num_candidates=3000, horizon=5, step_px=5.0, seed=0)
+    planner.plan(scene["tissue"][None], scene["robot"][None], target[None])
+    assert int(planner.last_horizon) == 1
+    assert planner.last_cost.item() < 1e-3
+    assert planner.last_plan.shape == (1, 5, 2, 2)
+
+
+def test_clamps_to_workspace_and_matches_enumeration(toy, scene):
+    ws = scene["workspace"]
+    robot = ws[:, 0] + torch.tensor([1.0, 2.0])  # near the lower-left corner of each square
+    target = scene["tissue"] + toy.velocity(
+        scene["tissue"], robot, torch.tensor([[-20.0, -20.0], [-20.0, 0.0]])
+    )
+    planner = RandomShooting(
+        toy.as_dynamics(), num_candidates=8000, horizon=2, step_px=5.0, workspace_px=ws, seed=0
+    )
+    planner.plan(scene["tissue"][None], robot[None], target[None])
+    cost, h_star, _ = enumerate_best(toy, scene["tissue"], robot, target, 5.0, 2, workspace=ws)
+    assert planner.last_cost.item() == pytest.approx(cost, rel=1e-4, abs=1e-3)
+    assert int(planner.last_horizon) == h_star
+
+
+def test_fast_and_generic_rollouts_agree(scene):
+    model = TissueDynamics(seed=0, hidden_sizes=(12, 12))
+    feats = torch.randn(500, 16) * 30 + 200
+    model.fit_normalization(feats, torch.randn(500, 8) * 2)
+
+    class Wrapped(torch.nn.Module):  # hides fused_layers: generic path
+        def __init__(self, inner):
+            super().__init__()
+            self.inner = inner
+
+        def velocity(self, *args):
+            return self.inner.velocity(*args)
+
+    g = torch.Generator().manual_seed(0)
+    disp = torch.randint(-5, 6, (4, 6, 2, 300), generator=g).float()
+    args = (
+        scene["tissue"].expand(2, 4, 2),
+        scene["robot"].expand(2, 2, 2),
+        (scene["tissue"] + 3).expand(2, 4, 2),
+        disp,
+    )
+    fast = CandidateRollout(model, workspace_px=scene["workspace"]).prefix_costs(*args).clone()
+    generic = CandidateRollout(Wrapped(model), workspace_px=scene["workspace"]).prefix_costs(*args)
+    torch.testing.assert_close(fast, generic, rtol=1e-4, atol=1e-2)
+    custom = CandidateRollout(
+        model, workspace_px=scene["workspace"], cost_fn=lambda t, g: total_error(t, g) * 2
+    )
+    torch.testing.assert_close(custom.prefix_costs(*args), 2 * fast, rtol=1e-4, atol=1e-2)
+
+
+def test_same_seed_same_plan_and_batches(toy, scene):
+    model = toy.as_dynamics()
+    targets = torch.stack([_target(toy, scene, [(m, 4 - m)], 5.0) for m in range(3)])
+    tissue, robot = scene["tissue"].expand(3, 4, 2), scene["robot"].expand(3, 2, 2)
+    plans = []
+    for _ in range(2):
+        planner = RandomShooting(model, num_candidates=500, horizon=3, step_px=5.0, seed=7)
+        planner.plan(tissue, robot, targets)
+        plans.append(planner.last_plan.clone())
+    torch.testing.assert_close(plans[0], plans[1])
+    other = RandomShooting(model, num_candidates=500, horizon=3, step_px=5.0, seed=8)
+    other.plan(tissue, robot, targets)
+    assert not torch.equal(other.last_plan, plans[0])
+    # Each env of the batch solves its own problem: the one-step targets are found exactly.
+    for b in range(3):
+        assert planner.last_cost[b].item() < 1e-2
+        h = int(planner.last_horizon[b])  # float ties may pick [stop, move] over [move]
+        net = planner.last_plan[b, :h].sum(0)
+        torch.testing.assert_close(net, MOVES[torch.tensor([b, 4 - b])] * 5.0)
+
+
+def test_tensordict_interface_shapes(toy, scene):
+    planner = RandomShooting(toy.as_dynamics(), num_candidates=200, horizon=4, seed=0)
+    single = TensorDict(
+        tissue_px=scene["tissue"], robot_px=scene["robot"], target_px=scene["tissue"] + 4
+    )
+    out = planner(single)
+    assert out["action"].shape == (2, 2)
+    assert planner.last_plan.shape == (4, 2, 2) and planner.last_horizon.shape == ()
+    nested = single.expand(2, 3).clone()
+    out = planner(nested)
+    assert out["action"].shape == (2, 3, 2, 2)
+    assert planner.last_moves.shape == (2, 3, 4, 2) and planner.last_cost.shape == (2, 3)
+
+
+def test_step_schedule_sets_step(toy, scene):
+    planner = RandomShooting(
+        toy.as_dynamics(), num_candidates=300, horizon=2, step_px=StepSchedule(), seed=0
+    )
+    far = scene["tissue"] + 20.0  # error 4 * 2 * 400 = 3200 px² -> 5 px
+    near = scene["tissue"] + torch.tensor([2.0, 2.0])  # 32 px² -> 1 px
+    planner.plan(
+        scene["tissue"].expand(2, 4, 2), scene["robot"].expand(2, 2, 2), torch.stack([far, near])
+    )
+    steps = planner.last_plan.abs().amax(dim=(1, 2, 3))
+    torch.testing.assert_close(steps, torch.tensor([5.0, 1.0]))
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_plans_on_cuda(toy, scene):
+    model = TissueDynamics(seed=0)
+    planner = RandomShooting(
+        model, num_candidates=2000, horizon=5, workspace_px=scene["workspace"], seed=0
+    )
+    planner.to("cuda")
+    td = (
+        TensorDict(
+            tissue_px=scene["tissue"], robot_px=scene["robot"], target_px=scene["tissue"] + 5
+        )
+        .expand(3)
+        .clone()
+    )
+    out = planner(td.to("cuda"))
+    assert out["action"].device.type == "cuda" and out["action"].shape == (3, 2, 2)
+    assert planner.last_plan.device.type == "cuda"
+    # The toy optimum is found on the GPU as on the CPU.
+    fast = RandomShooting(
+        toy.as_dynamics(), num_candidates=8000, horizon=2, step_px=5.0, seed=0, device="cuda"
+    )
+    target = _target(toy, scene, [(2, 3), (2, 0)], 5.0)
+    fast.plan(scene["tissue"][None].cuda(), scene["robot"][None].cuda(), target[None].cuda())
+    assert fast.last_cost.item() < 1e-2

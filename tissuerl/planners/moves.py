@@ -1,0 +1,77 @@
+"""The paper's discrete wrist moves, shared by the planners and by epsilon-greedy exploration.
+
+Index order (binding, see ``design.md``): 0 stop, 1 left (-u), 2 right (+u), 3 up (-v),
+4 down (+v). A move is a unit displacement in image space; planners multiply it by a step in
+pixels. With ``A`` arms a *joint move* is one move per arm, encoded as the integer
+``sum_a move_a * NUM_MOVES**a`` in ``[0, NUM_MOVES**A)``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = [
+    "MOVE_NAMES",
+    "NUM_MOVES",
+    "MOVES",
+    "move_displacements",
+    "random_moves",
+    "joint_move_table",
+    "decode_joint_moves",
+    "encode_joint_moves",
+]
+
+MOVE_NAMES: tuple[str, ...] = ("stop", "left", "right", "up", "down")
+NUM_MOVES: int = len(MOVE_NAMES)
+
+#: Unit displacement ``(du, dv)`` of each move, float32 ``[NUM_MOVES, 2]``.
+MOVES: torch.Tensor = torch.tensor(
+    [[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]], dtype=torch.float32
+)
+
+
+def move_displacements(moves: torch.Tensor, step_px: float | torch.Tensor) -> torch.Tensor:
+    """Image-space displacements of integer moves.
+
+    Args:
+        moves: move indices, integer tensor ``[..., A]`` with values in ``[0, NUM_MOVES)``.
+        step_px: step in pixels; a float or a tensor broadcastable to ``[..., A, 1]``.
+
+    Returns:
+        Displacements in pixels, float32 ``[..., A, 2]``, on ``moves``' device.
+    """
+    return MOVES.to(moves.device)[moves.long()] * step_px
+
+
+def random_moves(
+    shape: tuple[int, ...] | torch.Size,
+    *,
+    generator: torch.Generator | None = None,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    """Uniformly random move indices (the paper's exploration), int64 tensor of ``shape``.
+
+    Args:
+        shape: output shape, typically ``[..., A]``.
+        generator: source of randomness (on ``device``); ``None`` uses torch's default one.
+        device: where the indices live.
+    """
+    return torch.randint(0, NUM_MOVES, tuple(shape), generator=generator, device=device)
+
+
+def joint_move_table(num_arms: int, device: torch.device | str | None = None) -> torch.Tensor:
+    """Unit displacements of every joint move, float32 ``[NUM_MOVES**num_arms, num_arms, 2]``."""
+    joint = torch.arange(NUM_MOVES**num_arms, device=device)
+    return MOVES.to(device)[decode_joint_moves(joint, num_arms)]
+
+
+def decode_joint_moves(joint: torch.Tensor, num_arms: int) -> torch.Tensor:
+    """Per-arm move indices ``[..., A]`` (int64) from joint-move integers ``[...]``."""
+    powers = NUM_MOVES ** torch.arange(num_arms, device=joint.device)
+    return torch.div(joint.long().unsqueeze(-1), powers, rounding_mode="floor") % NUM_MOVES
+
+
+def encode_joint_moves(moves: torch.Tensor) -> torch.Tensor:
+    """Joint-move integers ``[...]`` (int64) from per-arm move indices ``[..., A]``."""
+    powers = NUM_MOVES ** torch.arange(moves.shape[-1], device=moves.device)
+    return (moves.long() * powers).sum(-1)
