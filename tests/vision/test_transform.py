@@ -133,3 +133,22 @@ def test_env_without_pixels_is_refused_with_a_hint():
 def test_expected_from_is_checked():
     with pytest.raises(ValueError, match="expected_from"):
         VisionTransform(expected_from="config")
+
+
+def test_batched_env_and_partial_reset():
+    from torchrl.envs import SerialEnv
+
+    env = TransformedEnv(SerialEnv(2, lambda: MarkerEnv()), VisionTransform())
+    assert env.observation_spec["tissue_px"].shape == (2, 4, 2)
+    assert env.observation_spec["tracking_ok"].shape == (2, 1)
+    td = env.reset()
+    assert td["tracking_ok"].all() and td["tissue_found"].all()
+    td = env.step(td.set("action", torch.full((2, 2, 2), 4.0)))["next"]
+    before = td["tissue_px"].clone()
+    # As collectors do: the current data plus the mask of the envs to reset.
+    reset = env.reset(td.clone().set("_reset", torch.tensor([[True], [False]])))
+    # The env that was not reset keeps its last vision result, flags included.
+    assert reset["tracking_ok"].all() and reset["tissue_found"].all()
+    torch.testing.assert_close(reset["tissue_px"][1], before[1])
+    assert (reset["tissue_px"][0] - before[0]).abs().max() > 0.5  # env 0 started over
+    env.close()

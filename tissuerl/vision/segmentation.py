@@ -257,7 +257,7 @@ class Segmenter:
         if self.config.centroid == "contour_mean":
             c = _contour_mean(labels, k, stats[k])
         elif self.config.centroid == "weighted":
-            c = self._weighted(hsv, labels, k, cls)
+            c = self._weighted(hsv, labels, k, stats[k], cls)
             if c is None:
                 c = cents[k]
         else:
@@ -272,7 +272,7 @@ class Segmenter:
         )
         return (float(c[0]) + x0, float(c[1]) + y0), float(stats[k, 4]), bool(touches)
 
-    def _weighted(self, hsv: np.ndarray, labels: np.ndarray, k: int, cls: ColorClass):
+    def _weighted(self, hsv: np.ndarray, labels: np.ndarray, k: int, stat, cls: ColorClass):
         """Chroma-weighted centroid over the blob grown by one pixel.
 
         Chroma (max - min of RGB, = S * V / 255) of a marker blended with a grey background
@@ -282,13 +282,17 @@ class Segmenter:
         one side, grey on the other). Measured on synthetic lattice frames: 0.03 px mean
         error against 0.10 px for the binary mask and 0.13 px for the contour mean.
         """
-        blob = cv2.dilate((labels == k).view(np.uint8), self._ring)
-        blob &= self._loose_mask(hsv, cls) >> 7  # 255 -> 1
-        wgt = cv2.multiply(hsv[..., 1], hsv[..., 2], dtype=cv2.CV_32F)
+        h, w = labels.shape
+        x0, y0 = max(0, int(stat[0]) - 1), max(0, int(stat[1]) - 1)
+        x1, y1 = min(w, int(stat[0] + stat[2]) + 1), min(h, int(stat[1] + stat[3]) + 1)
+        sub = hsv[y0:y1, x0:x1]
+        blob = cv2.dilate((labels[y0:y1, x0:x1] == k).view(np.uint8), self._ring)
+        blob &= self._loose_mask(sub, cls) >> 7  # 255 -> 1
+        wgt = cv2.multiply(sub[..., 1], sub[..., 2], dtype=cv2.CV_32F)
         mo = cv2.moments(wgt * blob)
         if mo["m00"] <= 0:
             return None
-        return (mo["m10"] / mo["m00"], mo["m01"] / mo["m00"])
+        return (mo["m10"] / mo["m00"] + x0, mo["m01"] / mo["m00"] + y0)
 
 
 def _contour_mean(labels: np.ndarray, k: int, stat: np.ndarray) -> np.ndarray:

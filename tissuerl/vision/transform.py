@@ -65,6 +65,7 @@ class VisionTransform(Transform):
         self._config = config
         self.expected_from = expected_from
         self._trackers: list[MarkerTracker] = []
+        self._last: list = []  # last TrackResult per env of the batch
         super().__init__(in_keys=[in_key], out_keys=self._keys_for(config or TrackerConfig()))
 
     @staticmethod
@@ -148,6 +149,7 @@ class VisionTransform(Transform):
         mask = tensordict.get("_reset", None) if tensordict is not None else None
         if len(self._trackers) != count:
             self._trackers = [MarkerTracker(self.config) for _ in range(count)]
+            self._last = [None] * count
             mask = None
         which = (
             range(count)
@@ -173,25 +175,19 @@ class VisionTransform(Transform):
         count = int(np.prod(batch)) if batch else 1
         if len(self._trackers) != count:
             self._trackers = [MarkerTracker(self.config) for _ in range(count)]
+            self._last = [None] * count
         frames = pixels.detach().cpu().reshape(count, *pixels.shape[-3:]).numpy()
         classes = self.config.classes
-        # Points of envs that were not reset keep their previous values.
-        pos = {
-            c.name: td.get(f"{c.name}_px", torch.zeros(*batch, c.num_points, 2))
-            .detach()
-            .cpu()
-            .reshape(count, c.num_points, 2)
-            .to(torch.float32)
-            .numpy()
-            .copy()
-            for c in classes
-        }
+        pos = {c.name: np.full((count, c.num_points, 2), np.nan, np.float32) for c in classes}
         found = {c.name: np.zeros((count, c.num_points), bool) for c in classes}
-        ok = np.ones((count, 1), bool)
+        ok = np.zeros((count, 1), bool)
         for i in range(count):
-            if only is not None and i not in only:
+            if only is None or i in only:
+                self._last[i] = self._trackers[i].track(frames[i])
+            # In a partial reset the envs that were not reset report their last result.
+            res = self._last[i]
+            if res is None:
                 continue
-            res = self._trackers[i].track(frames[i])
             for c in classes:
                 pos[c.name][i] = res.positions[c.name]
                 found[c.name][i] = res.found[c.name]
