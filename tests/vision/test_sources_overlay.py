@@ -93,9 +93,9 @@ def test_overlay_draws_markers_targets_and_scaled_arrows():
     assert np.array_equal(frame, before)  # the input is left alone
     assert out.shape == frame.shape and out.dtype == np.uint8
     # Yellow ring around wrist 0, white cross at target 0, green ring around tissue point 0.
-    assert tuple(out[120, 200 + 9]) == pytest.approx(YELLOW, abs=60)
+    assert tuple(out[120, 200 + 12]) == pytest.approx(YELLOW, abs=60)
     assert tuple(out[240, 260]) == pytest.approx(WHITE, abs=30)
-    assert tuple(out[200, 260 - 9]) == pytest.approx(GREEN, abs=60)
+    assert tuple(out[200, 260 - 10]) == pytest.approx(GREEN, abs=60)
     # The commanded 5 px move is drawn 10 times longer: the arrow reaches v ~ 170.
     col = out[130:175, 200].astype(int)
     yellow_rows = np.flatnonzero((col[:, 0] > 200) & (col[:, 1] > 180) & (col[:, 2] < 80))
@@ -105,7 +105,7 @@ def test_overlay_draws_markers_targets_and_scaled_arrows():
 def test_overlay_marks_points_not_found_in_red():
     frame = render_scene(TISSUE, ROBOT, lattice=False)
     out = draw_overlay(frame, tissue_px=TISSUE, tissue_found=[True, False, True, True])
-    r, g, b = out[200, 380 - 9].astype(int)
+    r, g, b = out[200, 380 - 10].astype(int)
     assert r > 200 and g < 90
 
 

@@ -36,6 +36,13 @@ def _fx(p: np.ndarray) -> tuple[int, int]:
     return int(round(p[0] * _ONE)), int(round(p[1] * _ONE))
 
 
+def _label(img: np.ndarray, text: str, org: tuple[int, int], colour, size: float = 0.45):
+    """Text with a dark outline, legible on the pink tissue and the grey background."""
+    font, aa = cv2.FONT_HERSHEY_SIMPLEX, cv2.LINE_AA
+    cv2.putText(img, text, org, font, size, (0, 0, 0), 3, aa)
+    cv2.putText(img, text, org, font, size, colour, 1, aa)
+
+
 def draw_overlay(
     frame: np.ndarray,
     tissue_px: ArrayLike | None = None,
@@ -75,23 +82,12 @@ def draw_overlay(
     aa = cv2.LINE_AA
     if target is not None:
         for i, p in enumerate(target):
-            c = _fx(p)
-            cv2.drawMarker(
-                out, (int(round(p[0])), int(round(p[1]))), WHITE, cv2.MARKER_CROSS, 12, 2, aa
-            )
-            cv2.putText(
-                out,
-                str(i),
-                (c[0] // _ONE + 6, c[1] // _ONE + 16),
-                cv2.FONT_HERSHEY_SIMPLEX,
-                0.45,
-                WHITE,
-                1,
-                aa,
-            )
-    for pts, found, colour, motion, k, label in (
-        (tissue, tissue_found, GREEN, tissue_motion, tissue_scale, True),
-        (robot, robot_found, YELLOW, robot_motion, scale, False),
+            q = (int(round(p[0])), int(round(p[1])))
+            cv2.drawMarker(out, q, WHITE, cv2.MARKER_CROSS, 12, 2, aa)
+            _label(out, str(i), (q[0] + 6, q[1] + 16), WHITE)
+    for pts, found, colour, motion, k, radius, numbered in (
+        (tissue, tissue_found, GREEN, tissue_motion, tissue_scale, 10, True),
+        (robot, robot_found, YELLOW, robot_motion, scale, 12, False),
     ):
         if pts is None:
             continue
@@ -101,23 +97,14 @@ def draw_overlay(
             if not np.isfinite(p).all():
                 continue
             col = colour if ok[i] else RED
-            cv2.circle(out, _fx(p), 9 * _ONE, col, 2, aa, _SHIFT)
-            if label:
-                cv2.putText(
-                    out,
-                    str(i),
-                    (int(p[0]) + 8, int(p[1]) - 8),
-                    cv2.FONT_HERSHEY_SIMPLEX,
-                    0.45,
-                    col,
-                    1,
-                    aa,
-                )
+            cv2.circle(out, _fx(p), radius * _ONE, col, 2, aa, _SHIFT)
+            if numbered:
+                _label(out, str(i), (int(p[0]) + radius, int(p[1]) - radius), col)
             if mv is not None and np.isfinite(mv[i]).all() and np.any(mv[i] != 0):
                 tip = p + k * mv[i]
                 cv2.arrowedLine(out, _fx(p), _fx(tip), colour, 2, aa, _SHIFT, 0.25)
     if text:
-        cv2.putText(out, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, WHITE, 1, aa)
+        _label(out, text, (8, 20), WHITE, 0.55)
     return out
 
 
