@@ -158,7 +158,7 @@ def start_fake_raven(ros_node: str, tmp_path: Path):
     started: list[subprocess.Popen] = []
     fault_pub = rospy.Publisher("/fake_raven/fault", String, queue_size=10)
 
-    def start(*args: str, wait: bool = True) -> FakeRavenProcess:
+    def start(*args: str, wait: bool = True, timeout_s: float = 30.0) -> FakeRavenProcess:
         log = tmp_path / f"fake_raven_{len(started)}.jsonl"
         err = open(tmp_path / f"fake_raven_{len(started)}.err", "w")  # noqa: SIM115
         proc = subprocess.Popen(
@@ -171,7 +171,7 @@ def start_fake_raven(ros_node: str, tmp_path: Path):
         started.append(proc)
         fake = FakeRavenProcess(proc, log, fault_pub)
         if wait:
-            deadline = time.monotonic() + 20.0
+            deadline = time.monotonic() + timeout_s
             while (
                 not (log.exists() and log.stat().st_size > 0)
                 or fault_pub.get_num_connections() == 0

@@ -6,6 +6,8 @@ arrive within one loop pass only the last is used; translations truncated to who
 only in PEDAL_DN; pedal up after the heartbeat timeout), moves the wrists of a
 :class:`~tissuerl.hardware.fake_world.FakeWorld` and publishes its camera image at 30 Hz, with the
 ground-truth marker pixels on a second topic (for tests and dry runs without a tracker).
+With ``--world sim`` the arms drive the grippers of the simulated tissue (``tissuerl.envs``)
+instead of the kinematic toy, and the camera shows the simulated state.
 
 Faults are injected by publishing JSON on ``/fake_raven/fault`` (``std_msgs/String``)::
 
@@ -37,7 +39,7 @@ import numpy as np
 from tissuerl.hardware.fake_world import FakeWorld
 from tissuerl.hardware.messages import STATE_VERSIONS, RunLevel, load_raven_messages
 
-__all__ = ["FakeRaven", "main"]
+__all__ = ["FakeRaven", "main", "make_world", "parse_args"]
 
 ENCODINGS = ("rgb8", "bgr8", "mono8")
 
@@ -63,7 +65,7 @@ class FakeRaven:
         from std_msgs.msg import Float32MultiArray, String
 
         self.args = args
-        self.world = FakeWorld()
+        self.world = make_world(args.world, args.render)
         self.msgs = load_raven_messages(args.state_version)
         self.rng = np.random.default_rng(args.seed)
         self.lock = threading.Lock()
@@ -187,6 +189,7 @@ class FakeRaven:
 
         with self.lock:
             pos, occluded = self.pos_um.copy(), set(self.occluded)
+        self.world.advance(pos, 1.0 / max(self.args.camera_rate, 1.0))
         rgb = self.world.render(pos, occluded)
         enc = self.args.image_encoding
         img = {"rgb8": rgb, "bgr8": rgb[..., ::-1], "mono8": rgb.mean(axis=2).astype(np.uint8)}[enc]
@@ -239,6 +242,18 @@ class FakeRaven:
                 self.logfile.close()
 
 
+def make_world(kind: str = "kinematic", render: str = "raster") -> FakeWorld | Any:
+    """The world the fake arms move: ``"kinematic"`` (:class:`FakeWorld`) or ``"sim"``
+    (:class:`~tissuerl.hardware.sim_world.SimWorld`, the MuJoCo tissue)."""
+    if kind == "kinematic":
+        return FakeWorld()
+    if kind == "sim":
+        from tissuerl.hardware.sim_world import SimWorld
+
+        return SimWorld(render=render)
+    raise ValueError(f"unknown world {kind!r}: choose 'kinematic' or 'sim'")
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line interface of the fake node."""
     p = argparse.ArgumentParser(
@@ -255,6 +270,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--log", default=None, help="JSONL file of received commands and events")
     p.add_argument("--seed", type=int, default=0, help="seed of the message-drop fault")
     p.add_argument("--node-name", default="r2_control")
+    p.add_argument(
+        "--world",
+        choices=["kinematic", "sim"],
+        default="kinematic",
+        help="kinematic toy, or the simulated tissue (tissuerl.envs) in the loop",
+    )
+    p.add_argument(
+        "--render",
+        choices=["raster", "mujoco"],
+        default="raster",
+        help="sim world's camera: OpenCV drawing of the simulated state, or MuJoCo (slow on CPU)",
+    )
     return p.parse_args(argv)
 
 

@@ -98,6 +98,9 @@ class FakeWorld:
                 out[i] = np.nan
         return out
 
+    def advance(self, pos_um: np.ndarray, dt_s: float) -> None:
+        """Nothing to integrate: this world is kinematic (the sim world steps physics here)."""
+
     def marker_names(self) -> list[str]:
         """Names of the markers in the order of :meth:`markers`."""
         return [f"wrist{a}" for a in range(self.num_arms)] + [

@@ -164,12 +164,14 @@ class VisualServo:
         self.num_arms = num_arms
         self.jacobian = ImageJacobian(num_arms, self.config.calib_axes)
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (wrist_px, pos_um)
+        self._measured_s = -np.inf  # when the last measurement was taken (monotonic s)
 
     def _observe(self, after_s: float) -> np.ndarray | None:
         return self._observe_at(after_s)[0]
 
     def _observe_at(self, after_s: float) -> tuple[np.ndarray | None, float]:
         px, measured_s = self.measure(after_s, self.config.frame_timeout_s)
+        self._measured_s = measured_s
         self.link.set_tracking(px, measured_s)
         return (None if px is None else np.asarray(px, dtype=np.float64)), measured_s
 
@@ -180,6 +182,7 @@ class VisualServo:
         target = before + np.trunc(increment_um)
         for _ in range(5):
             self.link.start_period()  # each calibration move gets its own per-period budget
+            self._observe(self._measured_s)  # keep tracking fresh, or the link holds
             remaining = target - self._settled_position()
             if np.all(np.abs(remaining) < 2.0):
                 break
