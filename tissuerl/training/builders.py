@@ -1,0 +1,123 @@
+"""Builders that turn plain settings into the loops' parts (planners, learners, demos)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+
+from tissuerl.data import MixedReplayBuffer, make_buffer, to_transitions
+from tissuerl.models import TissueDynamics
+from tissuerl.planners import CEM, JacobianServo, RandomShooting, StepSchedule
+
+__all__ = [
+    "PLANNERS",
+    "demo_files",
+    "make_learner_parts",
+    "make_planner",
+    "parse_step",
+    "scripted_transitions",
+]
+
+PLANNERS = ("random", "cem", "jacobian")
+
+
+def parse_step(step: str | float | None) -> float | StepSchedule:
+    """``"variable"``/``None`` -> the paper's 5/2/1 px schedule; ``"robot"`` -> 8/4 px; a number."""
+    if step is None or step == "variable":
+        return StepSchedule()
+    if step == "robot":
+        return StepSchedule(thresholds_px2=(150.0,), steps_px=(8.0, 4.0))
+    return float(step)
+
+
+def make_planner(
+    name: str,
+    model: torch.nn.Module | None,
+    *,
+    workspace_px: torch.Tensor,
+    num_candidates: int = 10_000,
+    horizon: int = 12,
+    step_px: float | StepSchedule | None = None,
+    max_step_px: float = 10.0,
+    seed: int | None = None,
+):
+    """A planner by name: ``random`` (the paper's random shooting), ``cem`` or ``jacobian``.
+
+    ``jacobian`` is the model-free baseline (no world model); its step limit is the largest
+    step of ``step_px``.
+    """
+    if name == "random":
+        return RandomShooting(
+            model,
+            num_candidates=num_candidates,
+            horizon=horizon,
+            step_px=step_px,
+            workspace_px=workspace_px,
+            seed=seed,
+        )
+    if name == "cem":
+        # CEM refines its sampling: a fifth of the random-shooting budget per iteration.
+        return CEM(
+            model,
+            num_candidates=max(num_candidates // 5, 50),
+            horizon=horizon,
+            step_px=step_px,
+            workspace_px=workspace_px,
+            seed=seed,
+        )
+    if name == "jacobian":
+        schedule = step_px if step_px is not None else StepSchedule()
+        biggest = max(schedule.steps_px) if isinstance(schedule, StepSchedule) else schedule
+        limit = min(float(biggest), max_step_px)
+        return JacobianServo(max_step_px=limit, workspace_px=workspace_px)
+    raise ValueError(f"unknown planner {name!r}; choose one of {PLANNERS}")
+
+
+def make_learner_parts(
+    num_points: int, num_arms: int, *, seed: int, capacity: int = 100_000
+) -> tuple[TissueDynamics, MixedReplayBuffer]:
+    """The paper's world model (2 x 12 ReLU) and empty demonstration/exploration buffers."""
+    model = TissueDynamics(num_points, num_arms, seed=seed)
+    buffers = MixedReplayBuffer(
+        make_buffer(capacity, seed=seed + 1), make_buffer(capacity, seed=seed + 2), seed=seed + 3
+    )
+    return model, buffers
+
+
+def scripted_transitions(
+    env, targets: Sequence[torch.Tensor], *, actions_per_demo: int = 120, max_step_px: float = 5.0
+):
+    """Ground-truth transitions of a Jacobian-servo "operator" reaching each target.
+
+    A development stand-in for recorded demonstrations (``tissuerl.demos`` records them from
+    video with an operator-like controller): one episode per target, ``actions_per_demo``
+    actions each (the operator keeps refining after reaching the target).
+
+    Returns:
+        Transitions ``[N]`` in the buffer schema.
+    """
+    parts = []
+    for target in targets:
+        servo = JacobianServo(max_step_px=max_step_px, workspace_px=env.workspace_px)
+        start = TensorDict(target_px=torch.as_tensor(target, dtype=torch.float32))
+        td = env.reset(start)
+        for _ in range(actions_per_demo):
+            td = servo(td.clone(False))
+            out = env.step(td)
+            parts.append(to_transitions(out.unsqueeze(0) if out.batch_dims == 0 else out))
+            td = out.get("next")
+    return torch.cat(parts, 0)
+
+
+def demo_files(out_dir: str | Path) -> list[Path]:
+    """Demonstration videos in ``out_dir`` (``*.mp4``/``*.avi``), sorted."""
+    out_dir = Path(out_dir)
+    if out_dir.is_file():
+        return [out_dir]
+    files = sorted(p for p in out_dir.iterdir() if p.suffix.lower() in (".mp4", ".avi"))
+    if not files:
+        raise FileNotFoundError(f"no demonstration videos (*.mp4, *.avi) in {out_dir}")
+    return files
