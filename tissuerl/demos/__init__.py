@@ -1,0 +1,94 @@
+"""Demonstrations: recorded as lossless video plus a JSON sidecar, loaded from the video alone.
+
+The paper's learning from demonstration: experts teleoperate, the camera view is recorded, and
+the learner sees only the video. Here:
+
+- :class:`TeleopSession` drives both simulated arms from the keyboard in a live window while
+  recording; :class:`ScriptedDemonstrator` and :func:`record_scripted_demos` do the same
+  without a person (an operator-like Jacobian controller on the true simulator).
+- :class:`DemoRecorder` / :func:`record_source` record any frame source; a demonstration is a
+  FFV1 ``.mkv`` (bit-exact pixels) and a ``.mkv.json`` sidecar (:class:`DemoMetadata`).
+- :func:`load_demonstrations` tracks every frame, samples one per control period and
+  extends a torchrl replay buffer with transitions (``tissue_px``, ``robot_px``, ``action``
+  = wrist displacement, ``("next", ...)``), dropping and counting those that touch an
+  occluded or possibly swapped marker; ROS 1 bags (:class:`BagDemonstration`) load the same.
+
+Names load from their submodules on first use, so that loading demonstrations on a robot
+computer does not import MuJoCo, and ``import tissuerl.demos`` stays light.
+
+Examples:
+    >>> from tissuerl.demos import record_scripted_demos, load_demonstrations  # doctest: +SKIP
+    >>> paths = record_scripted_demos("demos", num_demos=3, seed=0)  # doctest: +SKIP
+    >>> summary = load_demonstrations(paths, buffer)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__all__ = [
+    "BagDemonstration",
+    "DemoError",
+    "DemoMetadata",
+    "DemoRecorder",
+    "DemoSummary",
+    "Demonstration",
+    "FileSummary",
+    "KeyMap",
+    "ScriptedConfig",
+    "ScriptedDemonstrator",
+    "ScriptedRecording",
+    "SimCamera",
+    "SimDriver",
+    "TeleopSession",
+    "demo_to_bag",
+    "error_over_time",
+    "load_demonstrations",
+    "plot_error",
+    "record_scripted_demos",
+    "record_source",
+    "sidecar_path",
+    "spread_goals",
+    "write_bag",
+    "write_sidecar_for_bag",
+]
+
+_WHERE = {
+    "BagDemonstration": "rosbag",
+    "DemoError": "metadata",
+    "DemoMetadata": "metadata",
+    "DemoRecorder": "video",
+    "DemoSummary": "loading",
+    "Demonstration": "video",
+    "FileSummary": "loading",
+    "KeyMap": "teleop",
+    "ScriptedConfig": "scripted",
+    "ScriptedDemonstrator": "scripted",
+    "ScriptedRecording": "scripted",
+    "SimCamera": "simdrive",
+    "SimDriver": "simdrive",
+    "TeleopSession": "teleop",
+    "demo_to_bag": "rosbag",
+    "error_over_time": "inspect",
+    "load_demonstrations": "loading",
+    "plot_error": "inspect",
+    "record_scripted_demos": "scripted",
+    "record_source": "video",
+    "sidecar_path": "metadata",
+    "spread_goals": "scripted",
+    "write_bag": "rosbag",
+    "write_sidecar_for_bag": "rosbag",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'tissuerl.demos' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"tissuerl.demos.{_WHERE[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -1,0 +1,132 @@
+"""``tissuerl-demo``: record demonstrations (scripted or teleoperated) and inspect them.
+
+Examples::
+
+    tissuerl-demo record demos --num 3 --seed 0       # three scripted demonstrations
+    tissuerl-demo teleop demos/mine.mkv --seed 1       # drive with WASD / arrows, Q to stop
+    tissuerl-demo inspect demos/demo_000.mkv --plot demo_000_error.png
+    tissuerl-demo load demos/*.mkv                     # transitions kept and dropped
+    tissuerl-demo to-bag demos/demo_000.mkv demo_000.bag
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["main"]
+
+
+def _record(args: argparse.Namespace) -> int:
+    from tissuerl.demos.scripted import record_scripted_demos
+
+    t0 = time.perf_counter()
+    paths = record_scripted_demos(
+        args.out_dir,
+        num_demos=args.num,
+        seed=args.seed,
+        frames_per_period=args.frames_per_period,
+        springs=args.springs,
+        verbose=True,
+    )
+    print(f"recorded {len(paths)} demonstrations in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _teleop(args: argparse.Namespace) -> int:
+    from tissuerl.demos.teleop import TeleopSession
+
+    with TeleopSession(
+        args.path, seed=args.seed, step_px=args.step_px, frames_per_period=args.frames_per_period
+    ) as session:
+        demo = session.run(max_steps=args.max_steps)
+    print(f"recorded {demo}")
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from tissuerl.demos.inspect import error_over_time, plot_error
+
+    curve = plot_error(args.path, args.plot) if args.plot else error_over_time(args.path)
+    m = curve.metadata
+    print(f"{args.path}")
+    print(f"  source {m.source}, tissuerl {m.tissuerl_version}, codec {m.codec}")
+    print(f"  {m.num_frames} frames, {m.width}x{m.height}, {m.fps:g} fps, {m.duration_s:.1f} s")
+    print(f"  control period {m.control_period:g} s ({m.frames_per_period()} frames)")
+    print("  classes: " + ", ".join(f"{c.name} x{c.num_points}" for c in m.classes))
+    err = curve.error_px2
+    print(f"  error: start {err[0]:.1f} px^2, end {err[-1]:.1f} px^2, min {err.min():.1f} px^2")
+    if args.plot:
+        print(f"  plot: {args.plot}")
+    return 0
+
+
+def _load(args: argparse.Namespace) -> int:
+    from tissuerl.demos.loading import load_demonstrations
+
+    load_demonstrations(args.paths, control_period=args.control_period, progress=True)
+    return 0
+
+
+def _to_bag(args: argparse.Namespace) -> int:
+    from tissuerl.demos.rosbag import demo_to_bag
+
+    print(f"wrote {demo_to_bag(args.video, args.bag, topic=args.topic)}")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tissuerl-demo", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("record", help="record scripted demonstrations in simulation")
+    r.add_argument("out_dir", type=Path)
+    r.add_argument("--num", type=int, default=3, help="number of demonstrations")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--frames-per-period", type=int, default=1, help="video frames per 0.5 s")
+    r.add_argument("--springs", action="store_true", help="render the springs (slow)")
+    r.set_defaults(func=_record)
+
+    t = sub.add_parser("teleop", help="drive the simulated arms from the keyboard")
+    t.add_argument("path", type=Path, help="video to record (.mkv)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--step-px", type=float, default=3.0)
+    t.add_argument("--frames-per-period", type=int, default=1)
+    t.add_argument("--max-steps", type=int, default=None)
+    t.set_defaults(func=_teleop)
+
+    i = sub.add_parser("inspect", help="frames, duration and error over time of a demonstration")
+    i.add_argument("path", type=Path)
+    i.add_argument("--plot", type=Path, default=None, help="write the error plot here (PNG)")
+    i.set_defaults(func=_inspect)
+
+    ld = sub.add_parser("load", help="load demonstrations and print what was kept and dropped")
+    ld.add_argument("paths", type=Path, nargs="+")
+    ld.add_argument("--control-period", type=float, default=None)
+    ld.set_defaults(func=_load)
+
+    b = sub.add_parser("to-bag", help="convert a video demonstration into a ROS 1 bag")
+    b.add_argument("video", type=Path)
+    b.add_argument("bag", type=Path)
+    b.add_argument("--topic", default="/camera/image_raw")
+    b.set_defaults(func=_to_bag)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``tissuerl-demo``; returns the exit status."""
+    from tissuerl.demos.metadata import DemoError
+
+    args = _parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except DemoError as exc:
+        print(f"tissuerl-demo: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,253 @@
+"""The sidecar of a demonstration: what a learner needs beside the frames, as small JSON.
+
+A demonstration is a video file (``demo.mkv``) and its sidecar (``demo.mkv.json``): frame rate,
+control period, image size, marker colour classes and point counts, the first frame's marker
+layout (which labels the tracks), the targets, where the frames came from and the tissuerl
+version that wrote it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tissuerl.vision.config import ColorClass, TrackerConfig
+
+__all__ = ["FORMAT_VERSION", "DemoError", "DemoMetadata", "sidecar_path"]
+
+FORMAT_VERSION = 1
+
+
+class DemoError(RuntimeError):
+    """A demonstration file is missing, unreadable or inconsistent.
+
+    Args:
+        path: The file at fault.
+        problem: What is wrong and, where possible, what to do about it.
+    """
+
+    def __init__(self, path: str | Path, problem: str) -> None:
+        self.path = Path(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}")
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """The sidecar of a video or bag file: the same name with ``.json`` appended."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
+def _points(x: Any) -> list[list[float]]:
+    a = np.asarray(x, np.float64).reshape(-1, 2)
+    return [[float(u), float(v)] for u, v in a]
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoMetadata:
+    """Everything about a demonstration except its frames.
+
+    Args:
+        fps: Frame rate of the video, frames per second of (simulated or real) time.
+        control_period: Seconds between robot commands; loading samples a frame every
+            ``fps * control_period`` frames.
+        width: Frame width, pixels.
+        height: Frame height, pixels.
+        num_frames: Frames in the video.
+        classes: Marker colour classes (names, point counts, HSV thresholds) the tracker uses.
+        layout: Per class name, the ``[N, 2]`` marker positions on the first frame, pixels,
+            which fix the point labels (order); classes left out are labelled in raster order.
+        targets: Desired tissue-point positions ``[P, 2]``, pixels, or None if unknown.
+        source: Where the frames came from, e.g. ``"scripted-sim"``, ``"teleop-sim"``,
+            ``"camera"``, ``"rosbag"``.
+        tissuerl_version: Version of tissuerl that wrote the file.
+        codec: FourCC of the video codec.
+        extra: Free-form JSON-able details (seed, demonstrator settings, ...).
+
+    Examples:
+        >>> meta = DemoMetadata(fps=2.0, control_period=0.5, width=644, height=482,
+        ...                     num_frames=81, classes=TrackerConfig().classes)
+        >>> meta.frames_per_period()
+        1
+        >>> DemoMetadata.from_json(meta.to_json()) == meta
+        True
+    """
+
+    fps: float
+    control_period: float
+    width: int
+    height: int
+    num_frames: int
+    classes: tuple[ColorClass, ...]
+    layout: Mapping[str, tuple[tuple[float, float], ...]] = dataclasses.field(default_factory=dict)
+    targets: tuple[tuple[float, float], ...] | None = None
+    source: str = "unknown"
+    tissuerl_version: str = ""
+    codec: str = "FFV1"
+    extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (self.fps > 0 and math.isfinite(self.fps)):
+            raise ValueError(f"DemoMetadata.fps must be a positive number, got {self.fps}")
+        if not (self.control_period > 0 and math.isfinite(self.control_period)):
+            raise ValueError(
+                f"DemoMetadata.control_period must be positive, got {self.control_period}"
+            )
+        if self.width < 1 or self.height < 1 or self.num_frames < 0:
+            raise ValueError("DemoMetadata needs width, height >= 1 and num_frames >= 0")
+        names = {c.name for c in self.classes}
+        layout = {}
+        for name, pts in dict(self.layout).items():
+            if name not in names:
+                raise ValueError(f"DemoMetadata.layout names unknown class {name!r}")
+            layout[name] = tuple(tuple(p) for p in _points(pts))
+        object.__setattr__(self, "layout", layout)
+        if self.targets is not None:
+            object.__setattr__(self, "targets", tuple(tuple(p) for p in _points(self.targets)))
+        object.__setattr__(self, "classes", tuple(self.classes))
+        object.__setattr__(self, "extra", dict(self.extra))
+
+    # -- derived -----------------------------------------------------------------------------
+    @property
+    def duration_s(self) -> float:
+        """Length of the video, seconds (frames over frame rate)."""
+        return self.num_frames / self.fps
+
+    def frames_per_period(self, control_period: float | None = None) -> int:
+        """Frames per control period; raises ``ValueError`` unless it is a whole number."""
+        period = self.control_period if control_period is None else control_period
+        k = self.fps * period
+        if round(k) < 1 or abs(k - round(k)) > 1e-6 * max(1.0, k):
+            raise ValueError(
+                f"control period {period} s at {self.fps} fps is {k:g} frames; it must be a "
+                "whole number of frames (pick a control period that is a multiple of 1/fps)"
+            )
+        return int(round(k))
+
+    def tracker_config(self, **kwargs: Any) -> TrackerConfig:
+        """A tracker configuration with this demonstration's colour classes."""
+        return TrackerConfig(classes=self.classes, **kwargs)
+
+    def class_named(self, name: str) -> ColorClass:
+        """The colour class called ``name``."""
+        for c in self.classes:
+            if c.name == name:
+                return c
+        raise KeyError(
+            f"no colour class {name!r}; the sidecar has {[c.name for c in self.classes]}"
+        )
+
+    # -- JSON --------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able dictionary (the sidecar's content)."""
+        return {
+            "format_version": FORMAT_VERSION,
+            "fps": self.fps,
+            "control_period": self.control_period,
+            "width": self.width,
+            "height": self.height,
+            "num_frames": self.num_frames,
+            "codec": self.codec,
+            "classes": [
+                {
+                    "name": c.name,
+                    "num_points": c.num_points,
+                    "hsv_ranges": [[list(lo), list(hi)] for lo, hi in c.hsv_ranges],
+                    "min_area_px": c.min_area_px,
+                    "max_area_px": c.max_area_px,
+                }
+                for c in self.classes
+            ],
+            "layout": {k: [list(p) for p in v] for k, v in self.layout.items()},
+            "targets": None if self.targets is None else [list(p) for p in self.targets],
+            "source": self.source,
+            "tissuerl_version": self.tissuerl_version,
+            "extra": dict(self.extra),
+        }
+
+    def to_json(self) -> str:
+        """The sidecar's text."""
+        return json.dumps(self.to_dict(), indent=1)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> DemoMetadata:
+        """Parses a sidecar dictionary; raises ``ValueError``/``KeyError`` on bad content."""
+        version = d.get("format_version", FORMAT_VERSION)
+        if version > FORMAT_VERSION:
+            raise ValueError(
+                f"sidecar format version {version} is newer than this tissuerl reads "
+                f"({FORMAT_VERSION}); upgrade tissuerl"
+            )
+        classes = tuple(
+            ColorClass(
+                name=c["name"],
+                num_points=int(c["num_points"]),
+                hsv_ranges=tuple((tuple(lo), tuple(hi)) for lo, hi in c["hsv_ranges"]),
+                min_area_px=float(c.get("min_area_px", 30.0)),
+                max_area_px=float(c.get("max_area_px", 400.0)),
+            )
+            for c in d["classes"]
+        )
+        return cls(
+            fps=float(d["fps"]),
+            control_period=float(d["control_period"]),
+            width=int(d["width"]),
+            height=int(d["height"]),
+            num_frames=int(d["num_frames"]),
+            classes=classes,
+            layout=d.get("layout") or {},
+            targets=d.get("targets"),
+            source=str(d.get("source", "unknown")),
+            tissuerl_version=str(d.get("tissuerl_version", "")),
+            codec=str(d.get("codec", "FFV1")),
+            extra=d.get("extra") or {},
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> DemoMetadata:
+        """Parses a sidecar's text."""
+        return cls.from_dict(json.loads(text))
+
+    def write(self, path: str | Path) -> Path:
+        """Writes the sidecar atomically (a temporary file, then a rename); returns its path."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(self.to_json())
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def read(cls, path: str | Path, *, video: str | Path | None = None) -> DemoMetadata:
+        """Reads a sidecar; raises :class:`DemoError` naming the file on any problem.
+
+        Args:
+            path: The sidecar file.
+            video: The demonstration it belongs to, named in the error if the sidecar is missing.
+        """
+        path = Path(path)
+        if not path.is_file():
+            owner = Path(video) if video is not None else path
+            raise DemoError(
+                owner,
+                f"no sidecar {path.name} beside it; every demonstration needs one (written by "
+                "tissuerl's recorders, or by DemoMetadata(...).write(path))",
+            )
+        try:
+            return cls.from_json(path.read_text())
+        except (ValueError, KeyError, TypeError) as exc:
+            raise DemoError(path, f"unreadable sidecar ({type(exc).__name__}: {exc})") from exc
+
+    def with_(self, **changes: Any) -> DemoMetadata:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+def layout_from(names: Sequence[str], arrays: Sequence[np.ndarray]) -> dict[str, list]:
+    """``{name: [[u, v], ...]}`` from parallel sequences of names and ``[N, 2]`` arrays."""
+    return {n: _points(a) for n, a in zip(names, arrays, strict=True)}

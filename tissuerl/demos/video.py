@@ -1,0 +1,272 @@
+"""Demonstration files: a lossless video plus its JSON sidecar, written and read back.
+
+The codec is FFV1 in Matroska (``.mkv``): of what the FFmpeg bundled with OpenCV writes,
+FFV1, HuffYUV and PNG-in-AVI decode bit-exactly (checked in ``tests/demos``); FFV1 gives the
+smallest files. Exact pixels matter: a lossy codec (MJPEG, MPEG-4) bleeds marker colours into
+the background and moves centroids by tenths of a pixel.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+import tissuerl
+from tissuerl.demos.metadata import DemoError, DemoMetadata, sidecar_path
+from tissuerl.vision.config import ColorClass
+from tissuerl.vision.segmentation import check_frame
+from tissuerl.vision.sources import FrameSource
+
+__all__ = ["DEFAULT_SUFFIX", "DemoRecorder", "Demonstration", "record_source"]
+
+DEFAULT_SUFFIX = ".mkv"
+_FOURCC = "FFV1"
+
+
+class DemoRecorder:
+    """Writes frames to a demonstration video and, on success, its sidecar.
+
+    Frames go to a temporary ``*.partial.mkv``; :meth:`close` renames it and writes the sidecar
+    last, so a crash or an exception inside ``with`` leaves no demonstration behind, never a
+    half-written one.
+
+    Args:
+        path: The video file to make (``.mkv``).
+        fps: Frame rate, frames per second of the recorded time.
+        control_period: Seconds between robot commands (a whole number of frames).
+        classes: Marker colour classes of the scene.
+        layout: Per class, the first frame's ``[N, 2]`` marker positions (labels), pixels.
+        targets: Desired tissue-point positions ``[P, 2]``, pixels.
+        source: Where the frames come from (``"scripted-sim"``, ``"teleop-sim"``, ``"camera"``).
+        extra: Free-form JSON-able details for the sidecar.
+
+    Examples:
+        >>> with DemoRecorder("demo.mkv", fps=2.0, control_period=0.5,  # doctest: +SKIP
+        ...                   classes=TrackerConfig().classes) as rec:
+        ...     for frame in frames:
+        ...         rec.write(frame)
+        >>> rec.demonstration.metadata.num_frames  # doctest: +SKIP
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        fps: float,
+        control_period: float,
+        classes: tuple[ColorClass, ...],
+        layout: Mapping[str, Any] | None = None,
+        targets: Any = None,
+        source: str = "unknown",
+        extra: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.path = Path(path)
+        if self.path.suffix.lower() != DEFAULT_SUFFIX:
+            raise ValueError(f"demonstration videos are Matroska files (.mkv), got {self.path}")
+        self._meta_args = dict(
+            fps=float(fps),
+            control_period=float(control_period),
+            classes=tuple(classes),
+            layout=dict(layout or {}),
+            targets=targets,
+            source=source,
+            tissuerl_version=tissuerl.__version__,
+            codec=_FOURCC,
+            extra=dict(extra or {}),
+        )
+        # Validates fps against the control period before anything is written.
+        DemoMetadata(width=1, height=1, num_frames=0, **self._meta_args).frames_per_period()
+        self._partial = self.path.with_name(self.path.stem + ".partial" + self.path.suffix)
+        self._writer: cv2.VideoWriter | None = None
+        self._size: tuple[int, int] | None = None
+        self.frames_written = 0
+        self.demonstration: Demonstration | None = None
+
+    def write(self, frame: np.ndarray) -> None:
+        """Appends one HxWx3 uint8 RGB frame (all frames must have the first one's size)."""
+        frame = check_frame(frame)
+        size = (frame.shape[1], frame.shape[0])
+        if self._writer is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fourcc = cv2.VideoWriter_fourcc(*_FOURCC)
+            self._writer = cv2.VideoWriter(
+                str(self._partial), cv2.CAP_FFMPEG, fourcc, self._meta_args["fps"], size
+            )
+            if not self._writer.isOpened():
+                raise DemoError(self.path, "OpenCV's FFmpeg could not open an FFV1 writer")
+            self._size = size
+        elif size != self._size:
+            raise ValueError(f"frame size {size} differs from the recording's {self._size}")
+        self._writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+        self.frames_written += 1
+
+    def close(self) -> Demonstration:
+        """Finishes the video, writes the sidecar and returns the demonstration."""
+        if self.demonstration is not None:
+            return self.demonstration
+        if self._writer is None:
+            raise DemoError(self.path, "no frames were recorded")
+        self._writer.release()
+        self._writer = None
+        meta = DemoMetadata(
+            width=self._size[0],
+            height=self._size[1],
+            num_frames=self.frames_written,
+            **self._meta_args,
+        )
+        os.replace(self._partial, self.path)
+        meta.write(sidecar_path(self.path))
+        self.demonstration = Demonstration(self.path, meta)
+        return self.demonstration
+
+    def abort(self) -> None:
+        """Drops everything recorded so far."""
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None
+        self._partial.unlink(missing_ok=True)
+
+    def __enter__(self) -> DemoRecorder:
+        return self
+
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def record_source(
+    source: FrameSource,
+    path: str | Path,
+    *,
+    control_period: float,
+    classes: tuple[ColorClass, ...],
+    max_frames: int | None = None,
+    **kwargs: Any,
+) -> Demonstration:
+    """Records any frame source (a simulated camera, the robot's camera) as a demonstration.
+
+    Args:
+        source: Frames and their rate (``source.fps``).
+        path: Video file to make (``.mkv``).
+        control_period: Seconds between robot commands.
+        classes: Marker colour classes.
+        max_frames: Stop after this many frames (None: until the source ends).
+        **kwargs: ``layout``, ``targets``, ``source`` (a name), ``extra`` for the sidecar.
+
+    Returns:
+        The recorded demonstration.
+    """
+    kwargs.setdefault("source", type(source).__name__)
+    with DemoRecorder(
+        path, fps=source.fps, control_period=control_period, classes=classes, **kwargs
+    ) as rec:
+        while max_frames is None or rec.frames_written < max_frames:
+            frame = source.read()
+            if frame is None:
+                break
+            rec.write(frame)
+    return rec.demonstration
+
+
+class Demonstration:
+    """A recorded demonstration: a video file and its sidecar.
+
+    Args:
+        path: The video file (its sidecar is ``path + ".json"``).
+        metadata: The sidecar's content; read from disk when None.
+
+    Raises:
+        DemoError: the video or its sidecar is missing or unreadable.
+
+    Examples:
+        >>> demo = Demonstration("demos/demo_000.mkv")  # doctest: +SKIP
+        >>> demo.metadata.fps, demo.metadata.num_frames  # doctest: +SKIP
+        (2.0, 61)
+        >>> frames = list(demo.frames())  # doctest: +SKIP
+    """
+
+    def __init__(self, path: str | Path, metadata: DemoMetadata | None = None) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise DemoError(self.path, "no such file")
+        self.metadata = (
+            metadata
+            if metadata is not None
+            else DemoMetadata.read(sidecar_path(self.path), video=self.path)
+        )
+
+    def __repr__(self) -> str:
+        m = self.metadata
+        return (
+            f"Demonstration({str(self.path)!r}, {m.num_frames} frames, {m.width}x{m.height}, "
+            f"{m.fps:g} fps, control period {m.control_period:g} s, source {m.source!r})"
+        )
+
+    def _open(self) -> cv2.VideoCapture:
+        cap = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG)
+        if not cap.isOpened():
+            cap.release()
+            raise DemoError(self.path, "unreadable video: OpenCV's FFmpeg cannot open it")
+        return cap
+
+    def check(self) -> None:
+        """Checks the video against its sidecar (size, frame rate) without decoding it all.
+
+        Raises:
+            DemoError: naming the file and the disagreement.
+        """
+        cap = self._open()
+        try:
+            size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+            fps = float(cap.get(cv2.CAP_PROP_FPS))
+        finally:
+            cap.release()
+        m = self.metadata
+        if size != (m.width, m.height):
+            raise DemoError(
+                self.path,
+                f"the video is {size[0]}x{size[1]} but its sidecar says {m.width}x{m.height}",
+            )
+        if not fps > 0 or abs(fps - m.fps) > 1e-3 * m.fps:
+            raise DemoError(
+                self.path, f"the video runs at {fps:g} fps but its sidecar says {m.fps:g} fps"
+            )
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """Decodes the frames as HxWx3 uint8 RGB, after :meth:`check`.
+
+        Raises:
+            DemoError: the video is unreadable, disagrees with the sidecar, or ends before
+                the sidecar's ``num_frames`` (a truncated file).
+        """
+        self.check()
+        cap = self._open()
+        count = 0
+        try:
+            while True:
+                ok, bgr = cap.read()
+                if not ok or bgr is None:
+                    break
+                count += 1
+                if count > self.metadata.num_frames:
+                    raise DemoError(
+                        self.path,
+                        "the video holds more frames than the sidecar's "
+                        f"{self.metadata.num_frames}",
+                    )
+                yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        finally:
+            cap.release()
+        if count < self.metadata.num_frames:
+            raise DemoError(
+                self.path,
+                f"truncated or corrupt video: decoded {count} of the sidecar's "
+                f"{self.metadata.num_frames} frames",
+            )
