@@ -25,6 +25,8 @@ __all__ = [
     "ImageJacobian",
     "MarkerTopicSource",
     "RavenConnectionError",
+    "RavenEnv",
+    "RavenEnvConfig",
     "RavenLink",
     "RavenMessages",
     "RavenState",
@@ -34,6 +36,8 @@ __all__ = [
     "RunLevel",
     "SafetyEvent",
     "SafetyInputs",
+    "SimWorld",
+    "TrackedCamera",
     "SafetyLimits",
     "SafetyMonitor",
     "ServoConfig",
@@ -71,6 +75,10 @@ _WHERE = {
     "SafetyLimits": "safety",
     "SafetyMonitor": "safety",
     "probe_publishers": "graph",
+    "RavenEnv": "raven_env",
+    "RavenEnvConfig": "raven_env",
+    "TrackedCamera": "raven_env",
+    "SimWorld": "sim_world",
 }
 
 

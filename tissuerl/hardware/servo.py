@@ -316,6 +316,7 @@ class VisualServo:
                 self.link.command(np.zeros((self.num_arms, 3)))
                 break
             self.link.command(self.increment_for(predicted, desired))
+        self.link.wait_idle(0.1)  # let the last update finish: the period ends at rest
         return ServoResult(
             residual_px=np.linalg.norm(desired - wrist, axis=1),
             wrist_px=wrist,

@@ -1,0 +1,89 @@
+"""RavenEnv against the fake Raven: the TorchRL contract of TissueEnv, on the robot."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import torch
+
+pytestmark = pytest.mark.ros
+
+WORKSPACE_PX = (((182.0, 260.0), (262.0, 340.0)), ((382.0, 260.0), (462.0, 340.0)))
+
+
+@pytest.fixture
+def raven_env(start_fake_raven):
+    vision = pytest.importorskip("tissuerl.vision")
+    from tissuerl.hardware.camera import MarkerTopicSource, RosImageSource
+    from tissuerl.hardware.raven_env import RavenEnv, RavenEnvConfig
+    from tissuerl.hardware.robot import RavenLink
+    from tissuerl.hardware.safety import SafetyLimits
+
+    fake = start_fake_raven()
+    with RosImageSource() as camera, MarkerTopicSource() as truth:
+        start = truth.markers(timeout_s=5.0)
+        tracker = vision.MarkerTracker()
+        tracker.reset(expected={"robot": start[:2], "tissue": start[2:]})
+        target = start[2:] + np.array([[3.0, 2.0], [-2.0, 3.0], [2.0, -1.0], [-1.0, -2.0]])
+        # 0.2 s stale limit: a shared 2-core CI box stalls the fake's 1 kHz loop for > 50 ms
+        limits = SafetyLimits(workspace_px=WORKSPACE_PX, state_timeout_s=0.2)
+        with RavenLink(limits=limits) as link:
+            env = RavenEnv(
+                link,
+                camera,
+                tracker,
+                target_px=target,
+                config=RavenEnvConfig(control_period=0.5),
+                from_pixels=True,
+            )
+            yield env, fake, truth
+
+
+def test_check_env_specs_against_the_fake_raven(raven_env) -> None:
+    from torchrl.envs.utils import check_env_specs
+
+    env, _, _ = raven_env
+    check_env_specs(env)
+
+
+def test_specs_equal_the_simulated_env(raven_env) -> None:
+    envs = pytest.importorskip("tissuerl.envs")
+    env, _, _ = raven_env
+    sim = envs.TissueEnv(from_pixels=True, seed=0)
+    try:
+        assert env.observation_spec == sim.observation_spec
+        assert env.action_spec == sim.action_spec
+        assert env.reward_spec == sim.reward_spec
+        assert env.full_done_spec == sim.full_done_spec
+    finally:
+        sim.close()
+
+
+def test_rollout_moves_the_tissue_and_observes_it_correctly(raven_env) -> None:
+    env, fake, truth = raven_env
+    policy_gen = torch.Generator().manual_seed(0)
+
+    def policy(td):
+        td["action"] = (torch.rand(2, 2, generator=policy_gen) * 2 - 1) * 10.0
+        return td
+
+    td = env.rollout(4, policy)
+    assert td["next", "reward"].shape == (4, 1)
+    robot = td["next", "robot_px"]
+    assert (robot[-1] - td["robot_px"][0]).abs().max() > 1.0  # the wrists moved
+    residual = td["next", "servo_residual_px"]
+    # within one period on a loaded 2-core box (about 15 camera frames per second get tracked)
+    assert residual.median() < 1.5 and residual.max() < 5.0, (residual, env.link.events)
+    time.sleep(0.1)
+    seen = truth.markers(time.monotonic(), 2.0)
+    env.camera.update(time.monotonic(), 2.0)
+    last = env.camera.result.measured  # raw centroids of a frame of the wrists at rest
+    np.testing.assert_allclose(last["tissue"], seen[2:], atol=0.5)
+    np.testing.assert_allclose(last["robot"], seen[:2], atol=0.5)
+    error = td["next", "error_px2"][-1]
+    expected = ((td["next", "tissue_px"][-1] - td["target_px"][0]) ** 2).sum()
+    assert float(error) == pytest.approx(float(expected), rel=1e-5)
+    assert torch.equal(td["next", "reward"], -td["next", "error_px2"])
+    assert fake.commands(("applied",))
