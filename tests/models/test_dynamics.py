@@ -125,3 +125,20 @@ def test_model_and_trainer_on_cuda():
     assert model.velocity(
         *(data[:3].to("cuda")[k] for k in ("tissue_px", "robot_px", "action"))
     ).is_cuda
+
+
+def test_trainer_can_use_measured_wrist_motion():
+    data = _transitions(600, 5)
+    # Commands that differ from the wrist motion (as where the env clips): features use the motion.
+    data["action"][:300] = data["action"][:300] * 3
+    rb = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(600), generator=torch.Generator().manual_seed(0)
+    )
+    rb.extend(data)
+    trainer = DynamicsTrainer(TissueDynamics(seed=0), rb, robot_input="measured")
+    feats = trainer.features(trainer.model, data[:2])
+    torch.testing.assert_close(
+        feats[:, -4:], (data["next", "robot_px"] - data["robot_px"])[:2].reshape(2, 4)
+    )
+    with pytest.raises(ValueError):
+        DynamicsTrainer(TissueDynamics(seed=0), rb, robot_input="commanded")

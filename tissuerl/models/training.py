@@ -44,6 +44,10 @@ class DynamicsTrainer:
         normalize: fit input/output normalisation on the buffer's contents before the first
             step (call :meth:`fit_normalization` again to refit on more data).
         weight_decay: Adam weight decay.
+        robot_input: what the model sees as the robot input: ``"action"`` (the commanded
+            displacement, the paper's) or ``"measured"`` (``next robot_px - robot_px``, what
+            the wrist actually did; planners feed the model the workspace-clamped move, which
+            matches this where the env clipped a command).
 
     Examples:
         >>> import torch
@@ -69,7 +73,11 @@ class DynamicsTrainer:
         batch_size: int = 200,
         normalize: bool = True,
         weight_decay: float = 0.0,
+        robot_input: str = "action",
     ) -> None:
+        if robot_input not in ("action", "measured"):
+            raise ValueError(f"robot_input must be 'action' or 'measured', got {robot_input!r}")
+        self.robot_input = robot_input
         self.model = model
         self.replay_buffer = replay_buffer
         self.batch_size = int(batch_size)
@@ -83,6 +91,15 @@ class DynamicsTrainer:
             return list(self.model.members)
         return [self.model]
 
+    def features(self, member: TissueDynamics, batch: TensorDictBase) -> torch.Tensor:
+        """The member's raw input vector for a batch of transitions."""
+        robot = batch.get("robot_px")
+        if self.robot_input == "measured":
+            move = batch.get(("next", "robot_px")) - robot
+        else:
+            move = batch.get("action")
+        return member.features(batch.get("tissue_px"), robot, move)
+
     def fit_normalization(self, data: TensorDictBase | None = None) -> None:
         """Fits every member's normalisers on ``data`` (default: the whole buffer)."""
         if data is None:
@@ -93,13 +110,13 @@ class DynamicsTrainer:
             data = self.replay_buffer[: len(self.replay_buffer)]
         for member in self.members:
             data = data.to(member.device)
-            feats = member.features(data.get("tissue_px"), data.get("robot_px"), data.get("action"))
+            feats = self.features(member, data)
             member.fit_normalization(feats, velocity_targets(data))
 
     def loss(self, member: TissueDynamics, batch: TensorDictBase) -> torch.Tensor:
         """Mean squared error of one member on a batch, in normalised velocity units."""
         batch = batch.to(member.device)
-        feats = member.features(batch.get("tissue_px"), batch.get("robot_px"), batch.get("action"))
+        feats = self.features(member, batch)
         target = member.output_norm(velocity_targets(batch).reshape(feats.shape[0], -1))
         return (member.forward_normalized(feats) - target).pow(2).mean()
 

@@ -14,9 +14,11 @@ from tissuerl.planners.moves import MOVE_NAMES, MOVES, NUM_MOVES, move_displacem
 from tissuerl.planners.random_shooting import RandomShooting
 from tissuerl.planners.rollout import CandidateRollout, best_prefix
 from tissuerl.planners.schedule import StepSchedule
+from tissuerl.planners.shooting import ShootingPlanner
 
 __all__ = [
     "Planner",
+    "ShootingPlanner",
     "RandomShooting",
     "CEM",
     "GaussianCEM",

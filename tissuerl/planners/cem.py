@@ -7,9 +7,9 @@ from torch import nn
 
 from tissuerl.costs import total_error
 from tissuerl.planners.moves import MOVES, NUM_MOVES
-from tissuerl.planners.random_shooting import _DevicePlanner
 from tissuerl.planners.rollout import CostFn
 from tissuerl.planners.schedule import StepSchedule
+from tissuerl.planners.shooting import ShootingPlanner
 
 __all__ = ["CEM", "GaussianCEM"]
 
@@ -20,79 +20,41 @@ def _candidate_scores(costs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return score, h_index
 
 
-class _CEMBase(_DevicePlanner):
-    """Iterations, elites, the running best, and the warm start shared by both variants."""
-
-    def __init__(
-        self,
-        model: nn.Module,
-        *,
-        num_candidates: int,
-        horizon: int,
-        iterations: int,
-        num_elites: int,
-        smoothing: float,
-        warm_start: bool,
-        step_px,
-        workspace_px,
-        cost_fn: CostFn,
-        seed: int | None,
-        device,
-    ) -> None:
-        if not 1 <= num_elites <= num_candidates:
-            raise ValueError(
-                f"need 1 <= num_elites <= num_candidates, got {num_elites}, {num_candidates}"
-            )
-        if iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {iterations}")
-        if not 0.0 <= smoothing < 1.0:
-            raise ValueError(
-                f"smoothing (weight kept from the old distribution) must be in [0, 1): {smoothing}"
-            )
-        self.num_candidates = int(num_candidates)
-        self.iterations = int(iterations)
-        self.num_elites = int(num_elites)
-        self.smoothing = float(smoothing)
-        self.warm_start = bool(warm_start)
-        super().__init__(
-            model,
-            horizon=horizon,
-            step_px=step_px,
-            workspace_px=workspace_px,
-            cost_fn=cost_fn,
-            seed=seed,
-            device=device,
+def _check_cem(num_candidates: int, iterations: int, num_elites: int, smoothing: float) -> None:
+    if not 1 <= num_elites <= num_candidates:
+        raise ValueError(
+            f"need 1 <= num_elites <= num_candidates, got {num_elites}, {num_candidates}"
         )
-
-    def _evaluate(self, tissue_px, robot_px, target_px, disp, max_step_px):
-        """Scores ``disp`` ``[2A, H, B, N]``; returns ``(score [B, N], h_index [B, N])``."""
-        costs = self.rollout.prefix_costs(
-            tissue_px, robot_px, target_px, disp, max_step_px=max_step_px
-        )
-        return _candidate_scores(costs)
-
-    @staticmethod
-    def _elites(score: torch.Tensor, num_elites: int) -> torch.Tensor:
-        return score.topk(num_elites, dim=1, largest=False).indices  # [B, E]
-
-    @staticmethod
-    def _keep_best(best, score, h_index, candidates):
-        """Updates the running best ``(cost [B], h [B], plan [B, ...])`` in place of ``best``."""
-        cost, cand = score.min(dim=1)
-        envs = torch.arange(score.shape[0], device=score.device)
-        h = h_index[envs, cand]
-        plan = candidates(cand)
-        if best is None:
-            return cost, h, plan
-        better = cost < best[0]
-        return (
-            torch.where(better, cost, best[0]),
-            torch.where(better, h, best[1]),
-            torch.where(better.view(-1, *([1] * (plan.dim() - 1))), plan, best[2]),
+    if iterations < 1:
+        raise ValueError(f"iterations must be >= 1, got {iterations}")
+    if not 0.0 <= smoothing < 1.0:
+        raise ValueError(
+            f"smoothing (weight kept from the old distribution) must be in [0, 1): {smoothing}"
         )
 
 
-class CEM(_CEMBase):
+def _elites(score: torch.Tensor, num_elites: int) -> torch.Tensor:
+    """Indices ``[B, E]`` of the ``num_elites`` lowest scores per env."""
+    return score.topk(num_elites, dim=1, largest=False).indices
+
+
+def _keep_best(best, score, h_index, candidates):
+    """The running best ``(cost [B], h [B], plan [B, ...])`` after one more iteration."""
+    cost, cand = score.min(dim=1)
+    envs = torch.arange(score.shape[0], device=score.device)
+    h = h_index[envs, cand]
+    plan = candidates(cand)
+    if best is None:
+        return cost, h, plan
+    better = cost < best[0]
+    return (
+        torch.where(better, cost, best[0]),
+        torch.where(better, h, best[1]),
+        torch.where(better.view(-1, *([1] * (plan.dim() - 1))), plan, best[2]),
+    )
+
+
+class CEM(ShootingPlanner):
     """Categorical cross-entropy method over the paper's discrete moves.
 
     Keeps, per env, step and arm, a probability over the five moves (stop, left, right, up,
@@ -151,14 +113,15 @@ class CEM(_CEMBase):
     ) -> None:
         self.min_prob = float(min_prob)
         self.keep_elites = bool(keep_elites)
+        _check_cem(num_candidates, iterations, num_elites, smoothing)
+        self.num_candidates = int(num_candidates)
+        self.iterations = int(iterations)
+        self.num_elites = int(num_elites)
+        self.smoothing = float(smoothing)
+        self.warm_start = bool(warm_start)
         super().__init__(
             model,
-            num_candidates=num_candidates,
             horizon=horizon,
-            iterations=iterations,
-            num_elites=num_elites,
-            smoothing=smoothing,
-            warm_start=warm_start,
             step_px=step_px,
             workspace_px=workspace_px,
             cost_fn=cost_fn,
@@ -216,14 +179,15 @@ class CEM(_CEMBase):
                     moves[..., 0] = prev.permute(1, 2, 0)
                 disp = unit[moves] * step.view(1, 1, batch, 1, 1)  # [H, A, B, N, 2]
                 disp = disp.permute(1, 4, 0, 2, 3).reshape(2 * num_arms, self.horizon, batch, -1)
-                score, h_index = self._evaluate(
-                    tissue_px, robot_px, target_px, disp, float(step.max())
+                costs = self.rollout.prefix_costs(
+                    tissue_px, robot_px, target_px, disp, max_step_px=float(step.max())
                 )
+                score, h_index = _candidate_scores(costs)
                 envs = torch.arange(batch, device=self.device)
-                best = self._keep_best(
+                best = _keep_best(
                     best, score, h_index, lambda c, m=moves, e=envs: m[:, :, e, c].permute(2, 0, 1)
                 )
-                elite = self._elites(score, self.num_elites)  # [B, E]
+                elite = _elites(score, self.num_elites)  # [B, E]
                 elite_moves = moves.gather(
                     3, elite.T.reshape(1, 1, batch, -1).expand(self.horizon, num_arms, batch, -1)
                 )
@@ -242,7 +206,7 @@ class CEM(_CEMBase):
             return plan[:, 0].clone()
 
 
-class GaussianCEM(_CEMBase):
+class GaussianCEM(ShootingPlanner):
     """Gaussian cross-entropy method over the continuous ``[A, 2]`` pixel action.
 
     Per env, step and coordinate a mean and a standard deviation (pixels); samples are
@@ -298,14 +262,15 @@ class GaussianCEM(_CEMBase):
         self.max_step_px = float(max_step_px)
         self.init_std_px = float(init_std_px) if init_std_px is not None else self.max_step_px / 2
         self.min_std_px = float(min_std_px)
+        _check_cem(num_candidates, iterations, num_elites, smoothing)
+        self.num_candidates = int(num_candidates)
+        self.iterations = int(iterations)
+        self.num_elites = int(num_elites)
+        self.smoothing = float(smoothing)
+        self.warm_start = bool(warm_start)
         super().__init__(
             model,
-            num_candidates=num_candidates,
             horizon=horizon,
-            iterations=iterations,
-            num_elites=num_elites,
-            smoothing=smoothing,
-            warm_start=warm_start,
             step_px=self.max_step_px,
             workspace_px=workspace_px,
             cost_fn=cost_fn,
@@ -342,12 +307,15 @@ class GaussianCEM(_CEMBase):
                 disp = (mean + std * noise).clamp_(-bound, bound)
                 if it == 0 and prev is not None:
                     disp[..., 0] = prev
-                score, h_index = self._evaluate(tissue_px, robot_px, target_px, disp, bound)
+                costs = self.rollout.prefix_costs(
+                    tissue_px, robot_px, target_px, disp, max_step_px=bound
+                )
+                score, h_index = _candidate_scores(costs)
                 envs = torch.arange(batch, device=self.device)
-                best = self._keep_best(
+                best = _keep_best(
                     best, score, h_index, lambda c, d=disp, e=envs: d[:, :, e, c].permute(2, 1, 0)
                 )
-                elite = self._elites(score, self.num_elites)  # [B, E]
+                elite = _elites(score, self.num_elites)  # [B, E]
                 elite_disp = disp.gather(
                     3, elite.T.reshape(1, 1, batch, -1).expand(rows, horizon, batch, -1)
                 )
@@ -357,7 +325,7 @@ class GaussianCEM(_CEMBase):
                 std = self.smoothing * std + (1 - self.smoothing) * elite_disp.std(3, keepdim=True)
                 std = std.clamp_min(self.min_std_px)
             cost, h, flat_plan = best  # flat_plan [B, H, 2A]
-            self.mean, self.std = mean, std
+            self.std = std
             # Keep the best plan (not the elite mean) as the warm start's centre.
             self.mean = flat_plan.permute(2, 1, 0).unsqueeze(-1).contiguous()
             plan = flat_plan.reshape(batch, horizon, num_arms, 2)

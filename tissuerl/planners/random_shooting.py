@@ -8,80 +8,20 @@ import torch
 from torch import nn
 
 from tissuerl.costs import total_error
-from tissuerl.planners.base import Planner
 from tissuerl.planners.moves import (
     MOVES,
     NUM_MOVES,
     decode_joint_moves,
     joint_move_table,
 )
-from tissuerl.planners.rollout import CandidateRollout, CostFn, best_prefix
-from tissuerl.planners.schedule import StepSchedule, as_step_schedule
+from tissuerl.planners.rollout import CostFn, best_prefix
+from tissuerl.planners.schedule import StepSchedule
+from tissuerl.planners.shooting import ShootingPlanner
 
-__all__ = ["RandomShooting", "make_generator"]
-
-
-def make_generator(seed: int | None, device: torch.device) -> torch.Generator:
-    """A private generator on ``device``, seeded (or from fresh entropy when ``seed`` is None)."""
-    generator = torch.Generator(device=device)
-    if seed is None:
-        generator.seed()
-    else:
-        generator.manual_seed(int(seed))
-    return generator
+__all__ = ["RandomShooting"]
 
 
-class _DevicePlanner(Planner):
-    """Shared plumbing of the shooting planners: model, rollout, generator, step schedule."""
-
-    def __init__(
-        self,
-        model: nn.Module,
-        *,
-        horizon: int,
-        step_px: float | StepSchedule | None,
-        workspace_px: torch.Tensor | None,
-        cost_fn: CostFn,
-        seed: int | None,
-        device: torch.device | str | None,
-    ) -> None:
-        super().__init__(device=device)
-        if horizon < 1:
-            raise ValueError(f"horizon must be >= 1, got {horizon}")
-        self.model = model.to(self.device)
-        self.horizon = int(horizon)
-        self.step_schedule = as_step_schedule(StepSchedule() if step_px is None else step_px)
-        self.workspace_px = None if workspace_px is None else torch.as_tensor(workspace_px)
-        self.cost_fn = cost_fn
-        self.seed = seed
-        self._make_runtime()
-
-    def _make_runtime(self) -> None:
-        ws = None if self.workspace_px is None else self.workspace_px.to(self.device, torch.float32)
-        self.rollout = CandidateRollout(self.model, cost_fn=self.cost_fn, workspace_px=ws)
-        self.generator = make_generator(self.seed, self.device)
-
-    def to(self, *args, **kwargs):
-        device = torch._C._nn._parse_to(*args, **kwargs)[0]
-        out = super().to(*args, **kwargs)
-        if device is not None and torch.device(device) != self.device:
-            self.device = torch.device(device)
-            self._make_runtime()  # buffers and the generator live on one device
-            self.reset()
-        return out
-
-    def manual_seed(self, seed: int) -> None:
-        """Reseeds the planner's generator (and forgets warm starts)."""
-        self.seed = int(seed)
-        self.generator = make_generator(self.seed, self.device)
-        self.reset()
-
-    def step_sizes(self, tissue_px: torch.Tensor, target_px: torch.Tensor) -> torch.Tensor:
-        """Step in pixels for each env from its current error, ``[B]``."""
-        return self.step_schedule(total_error(tissue_px, target_px))
-
-
-class RandomShooting(_DevicePlanner):
+class RandomShooting(ShootingPlanner):
     """Random shooting MPC over the paper's discrete moves, choosing the prefix length h*.
 
     Each call samples ``num_candidates`` sequences of joint moves (one of stop, left, right,

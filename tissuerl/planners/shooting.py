@@ -1,0 +1,88 @@
+"""Shared base of the sampling-based MPC planners."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from tissuerl.costs import total_error
+from tissuerl.planners.base import Planner
+from tissuerl.planners.rollout import CandidateRollout, CostFn
+from tissuerl.planners.schedule import StepSchedule, as_step_schedule
+
+__all__ = ["ShootingPlanner", "make_generator"]
+
+
+def make_generator(seed: int | None, device: torch.device) -> torch.Generator:
+    """A private generator on ``device``, seeded (or from fresh entropy when ``seed`` is None)."""
+    generator = torch.Generator(device=device)
+    if seed is None:
+        generator.seed()
+    else:
+        generator.manual_seed(int(seed))
+    return generator
+
+
+class ShootingPlanner(Planner):
+    """Base of the sampling planners: world model, candidate rollout, generator, step size.
+
+    Subclasses (:class:`RandomShooting`, :class:`CEM`, :class:`GaussianCEM`) implement
+    ``plan`` by sampling candidate displacements ``[2A, H, B, N]`` and scoring them with
+    ``self.rollout.prefix_costs``; this class keeps the device, the seed and the workspace in
+    one place, and rebuilds its buffers and generator when moved with ``.to(device)``.
+
+    Args:
+        model: world model with ``velocity`` (``fused_layers`` for the fast path).
+        horizon: H, steps per candidate.
+        step_px: fixed step in pixels or a :class:`StepSchedule` (``None``: the paper's).
+        workspace_px: ``[A, 2, 2]`` wrist bounds, or ``None``.
+        cost_fn: task cost.
+        seed: seed of the private generator.
+        device: where candidates are evaluated.
+    """
+
+    def __init__(
+        self,
+        model: nn.Module,
+        *,
+        horizon: int,
+        step_px: float | StepSchedule | None,
+        workspace_px: torch.Tensor | None,
+        cost_fn: CostFn,
+        seed: int | None,
+        device: torch.device | str | None,
+    ) -> None:
+        super().__init__(device=device)
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        self.model = model.to(self.device)
+        self.horizon = int(horizon)
+        self.step_schedule = as_step_schedule(StepSchedule() if step_px is None else step_px)
+        self.workspace_px = None if workspace_px is None else torch.as_tensor(workspace_px)
+        self.cost_fn = cost_fn
+        self.seed = seed
+        self._make_runtime()
+
+    def _make_runtime(self) -> None:
+        ws = None if self.workspace_px is None else self.workspace_px.to(self.device, torch.float32)
+        self.rollout = CandidateRollout(self.model, cost_fn=self.cost_fn, workspace_px=ws)
+        self.generator = make_generator(self.seed, self.device)
+
+    def to(self, *args, **kwargs):
+        device = torch._C._nn._parse_to(*args, **kwargs)[0]
+        out = super().to(*args, **kwargs)
+        if device is not None and torch.device(device) != self.device:
+            self.device = torch.device(device)
+            self._make_runtime()  # buffers and the generator live on one device
+            self.reset()
+        return out
+
+    def manual_seed(self, seed: int) -> None:
+        """Reseeds the planner's generator (and forgets warm starts)."""
+        self.seed = int(seed)
+        self.generator = make_generator(self.seed, self.device)
+        self.reset()
+
+    def step_sizes(self, tissue_px: torch.Tensor, target_px: torch.Tensor) -> torch.Tensor:
+        """Step in pixels for each env from its current error, ``[B]``."""
+        return self.step_schedule(total_error(tissue_px, target_px))
