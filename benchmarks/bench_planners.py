@@ -9,7 +9,9 @@ Prints the medians, their ratio and the peak resident memory added by our planne
 Run:  python benchmarks/bench_planners.py            (2 threads, as on the target machine)
       python benchmarks/bench_planners.py --threads 1 --repeats 50
 Goals (2-core machine): RandomShooting median <= 5 ms at 10,000 x 12, >= 4x faster than the
-torchrl path, < 200 MB added. Timings on a shared machine vary: the load average is printed.
+torchrl path, < 200 MB added. Timings on a shared machine vary: the load average is printed,
+and "cpu" is the process CPU time per call (all threads). On a busy machine OpenMP threads
+spin against other processes; ``OMP_WAIT_POLICY=PASSIVE python benchmarks/...`` helps there.
 """
 
 from __future__ import annotations
@@ -72,15 +74,17 @@ class TissueModelEnv(ModelBasedEnvBase):
         return out if tensordict is None else tensordict.update(out)
 
 
-def timed(fn, repeats: int, warmup: int = 3) -> list[float]:
+def timed(fn, repeats: int, warmup: int = 3) -> tuple[list[float], list[float]]:
+    """Wall-clock and process CPU seconds of each call."""
     for _ in range(warmup):
         fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
-        times.append(time.perf_counter() - t0)
-    return times
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
 def peak_rss_mb() -> float:
@@ -121,11 +125,12 @@ def main() -> None:
             planner.plan(*obs)
             sync()
 
-        t = timed(call, args.repeats)
+        t, cpu = timed(call, args.repeats)
         results[(n, h)] = t
         print(
             f"RandomShooting N={n:>6} H={h:>2}: median {statistics.median(t) * 1e3:7.2f} ms  "
-            f"min {min(t) * 1e3:6.2f} ms  (h* = {int(planner.last_horizon)})"
+            f"min {min(t) * 1e3:6.2f} ms  cpu median {statistics.median(cpu) * 1e3:6.2f} ms  "
+            f"(h* = {int(planner.last_horizon)})"
         )
     added = peak_rss_mb() - base_rss
     print(f"peak resident memory added by RandomShooting: {added:.1f} MB")
@@ -135,7 +140,7 @@ def main() -> None:
         td = env.reset()
         for n, h in [(10_000, 12), (5_000, 5)]:
             cem = CEMPlanner(env, planning_horizon=h, optim_steps=1, num_candidates=n, top_k=10)
-            t = timed(lambda cem=cem: cem(td.clone()), args.torchrl_repeats, warmup=1)
+            t, _ = timed(lambda cem=cem: cem(td.clone()), args.torchrl_repeats, warmup=1)
             ours = statistics.median(results[(n, h)])
             print(
                 f"torchrl CEMPlanner(optim_steps=1) N={n:>6} H={h:>2}: median "
