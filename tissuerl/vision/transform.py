@@ -61,12 +61,12 @@ class VisionTransform(Transform):
                 f"expected_from must be 'state', a mapping, a callable or None, "
                 f"got {expected_from!r}"
             )
+        super().__init__(in_keys=[in_key], out_keys=self._keys_for(config or TrackerConfig()))
         self._given_config = config
         self._config = config
         self.expected_from = expected_from
-        self._trackers: list[MarkerTracker] = []
+        self._trackers: list[MarkerTracker] = []  # one per env of the batch
         self._last: list = []  # last TrackResult per env of the batch
-        super().__init__(in_keys=[in_key], out_keys=self._keys_for(config or TrackerConfig()))
 
     @staticmethod
     def _keys_for(config: TrackerConfig) -> list[str]:
@@ -119,7 +119,7 @@ class VisionTransform(Transform):
         )
         return observation_spec
 
-    def _expected(self, td: TensorDictBase, index: int, batch: tuple[int, ...]) -> dict | None:
+    def _expected(self, td: TensorDictBase, index: int) -> dict | None:
         src = self.expected_from
         if src is None:
             return None
@@ -157,7 +157,7 @@ class VisionTransform(Transform):
             else np.flatnonzero(mask.reshape(count, -1).any(-1).cpu().numpy())
         )
         for i in which:
-            self._trackers[int(i)].reset(expected=self._expected(tensordict_reset, int(i), batch))
+            self._trackers[int(i)].reset(expected=self._expected(tensordict_reset, int(i)))
         # Only the envs that were reset see a new frame in a partial reset.
         return self._track(tensordict_reset, only=None if mask is None else set(map(int, which)))
 
