@@ -113,11 +113,11 @@ def scripted_transitions(
 
 
 def demo_files(out_dir: str | Path) -> list[Path]:
-    """Demonstration videos in ``out_dir`` (``*.mp4``/``*.avi``), sorted."""
+    """Demonstrations in ``out_dir`` (``*.mkv`` videos, ``*.bag`` ROS bags), sorted."""
     out_dir = Path(out_dir)
     if out_dir.is_file():
         return [out_dir]
-    files = sorted(p for p in out_dir.iterdir() if p.suffix.lower() in (".mp4", ".avi"))
+    files = sorted(p for p in out_dir.iterdir() if p.suffix.lower() in (".mkv", ".bag"))
     if not files:
-        raise FileNotFoundError(f"no demonstration videos (*.mp4, *.avi) in {out_dir}")
+        raise FileNotFoundError(f"no demonstrations (*.mkv, *.bag) in {out_dir}")
     return files

@@ -1,0 +1,121 @@
+"""The loops on the real simulated tissue, with tiny budgets."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from tissuerl.envs import TissueEnv
+from tissuerl.planners import JacobianServo
+from tissuerl.training import (
+    Checkpointer,
+    EpsilonGreedy,
+    Learner,
+    LfDConfig,
+    MBRLConfig,
+    RunLog,
+    control,
+    load_mbrl_state,
+    run_lfd,
+    run_mbrl,
+)
+from tissuerl.training.builders import make_learner_parts, make_planner
+
+TINY = MBRLConfig(exploration_actions=60, warmup=20, episode_length=30, refit_every=30, seed=3)
+
+
+def parts(env, config=TINY):
+    model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=config.seed)
+    learner = Learner(
+        model, buffers, warmup=config.warmup, refit_every=config.refit_every, batch_size=50
+    )
+    explorer = EpsilonGreedy(
+        env.num_arms,
+        budget=config.exploration_actions,
+        step_px=config.explore_step_px,
+        seed=config.seed,
+    )
+    planner = make_planner(
+        "random",
+        model,
+        workspace_px=env.workspace_px,
+        num_candidates=200,
+        horizon=3,
+        step_px=5.0,
+        seed=config.seed,
+    )
+    return learner, explorer, planner
+
+
+@pytest.fixture(scope="module")
+def env():
+    torch.set_num_threads(1)
+    e = TissueEnv(seed=0)
+    yield e
+    e.close()
+
+
+def test_mbrl_collects_one_experience_per_action_trains_and_resets(env, tmp_path):
+    learner, explorer, planner = parts(env)
+    log = RunLog(tmp_path, "explore", progress=False)
+    run_mbrl(env, learner, explorer, planner, TINY, log=log)
+    log.close()
+    explore = learner.buffers.explore
+    assert learner.actions == 60 and len(explore) == 60 and len(learner.buffers.demos) == 0
+    assert learner.train_steps == 60 - TINY.warmup + 1
+    data = explore[:60]
+    # a reset every 30 actions: the tissue starts at rest each episode
+    assert torch.allclose(data["tissue_px"][0], data["tissue_px"][30], atol=1e-3)
+    assert not torch.allclose(data["tissue_px"][0], data["tissue_px"][29], atol=1e-3)
+    # actions are moves of 0 or 5 px (random and planned alike, step 5 while learning)
+    assert set(data["action"].abs().unique().tolist()) <= {0.0, 5.0}
+    eps = [r["epsilon"] for r in log.rows]
+    assert eps[0] == 1.0 and eps == sorted(eps, reverse=True) and len(eps) == 60
+    assert 0 < sum(r["explored"] for r in log.rows) < 60
+
+
+def test_resume_from_checkpoint_matches_an_uninterrupted_run(env, tmp_path):
+    full = parts(env)
+    run_mbrl(env, *full, TINY, checkpointer=Checkpointer(tmp_path / "a.pt", every=30))
+    # "killed" at 45 actions: the last checkpoint is at 30
+    killed = parts(env)
+    ckpt = Checkpointer(tmp_path / "b.pt", every=30)
+    run_mbrl(env, *killed, TINY, checkpointer=ckpt, stop_after=45)
+    assert killed[0].actions == 45
+    resumed = parts(env)
+    actions, state = Checkpointer(tmp_path / "b.pt", every=30).load()
+    assert actions == 30
+    load_mbrl_state(state, *resumed)
+    assert resumed[0].actions == 30 and len(resumed[0].buffers.explore) == 30
+    run_mbrl(env, *resumed, TINY)
+    a, b = full[0], resumed[0]
+    assert (a.actions, a.train_steps) == (b.actions, b.train_steps) == (60, 41)
+    # the checkpoint fell on an episode boundary, so the rest of the run is identical too
+    assert (a.buffers.explore[:60] == b.buffers.explore[:60]).all()
+    for k, v in a.model.state_dict().items():
+        assert torch.equal(v, b.model.state_dict()[k]), k
+
+
+def test_control_stops_envs_at_the_threshold_and_learns_only_from_active_ones():
+    benv = TissueEnv(batch_size=[2], seed=5)
+    model, buffers = make_learner_parts(benv.num_points, benv.num_arms, seed=0)
+    learner = Learner(model, buffers, warmup=10_000)  # store only
+    start = benv.reset()
+    # env 0's target is where its tissue already is: done before the first action
+    target = start["target_px"].clone()
+    target[0] = start["tissue_px"][0]
+    servo = JacobianServo(max_step_px=5.0, workspace_px=benv.workspace_px)
+    res = control(benv, servo, max_actions=8, target_px=target, learner=learner)
+    benv.close()
+    assert int(res.success_action[0]) == 0
+    assert res.errors.shape == (9, 2) and float(res.errors[-1, 0]) < 50.0
+    assert learner.actions == len(buffers.explore) == 8  # only env 1 acted
+    assert bool((res.errors[:, 0] < 1.0).all())  # env 0 held still (zero action)
+    assert abs(float(res.errors[-1, 1]) - float(res.errors[0, 1])) > 0.01  # env 1 moved
+
+
+def test_lfd_without_demonstrations_says_how_to_load_them(env):
+    model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=0)
+    planner = make_planner("random", model, workspace_px=env.workspace_px, num_candidates=10)
+    with pytest.raises(ValueError, match="load_demonstrations"):
+        run_lfd(env, Learner(model, buffers), planner, LfDConfig())

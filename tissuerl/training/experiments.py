@@ -1,0 +1,168 @@
+"""The paper's simulation experiments as functions (Fig. 7 step sizes, Fig. 8 LfD vs RL).
+
+The scripts in ``examples/`` and the learning checks in ``tests/training`` both call these,
+so the figures on the results page and the checks CI runs are the same code.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+
+import torch
+
+from tissuerl.training.builders import make_learner_parts, make_planner
+from tissuerl.training.config import LfDConfig, MBRLConfig
+from tissuerl.training.exploration import EpsilonGreedy
+from tissuerl.training.learner import Learner
+from tissuerl.training.logging import RunLog
+from tissuerl.training.loops import EpisodeResult, control, run_mbrl
+
+__all__ = [
+    "SIM_MPC",
+    "evaluate",
+    "evaluate_lfd",
+    "explore_with_snapshots",
+    "pretrained_lfd",
+    "reachable_targets",
+]
+
+#: The paper's simulation MPC: N = 5,000 candidates, H = 5.
+SIM_MPC = {"num_candidates": 5000, "horizon": 5}
+
+
+def reachable_targets(env, seeds: Sequence[int]) -> torch.Tensor:
+    """Targets ``[K, P, 2]`` from the env's own reachable sampling, one per seed."""
+    out = []
+    for seed in seeds:
+        env.set_seed(int(seed))
+        out.append(env.reset()["target_px"].reshape(-1, env.num_points, 2)[0].clone())
+    return torch.stack(out)
+
+
+def explore_with_snapshots(
+    env,
+    config: MBRLConfig,
+    *,
+    fractions: Sequence[float] = (0.2, 0.4, 0.6, 0.8, 1.0),
+    mpc: dict | None = None,
+    progress: bool = False,
+) -> tuple[Learner, dict[float, dict]]:
+    """Runs Algorithm 1 on ``env`` and keeps the model's state at fractions of the budget.
+
+    Returns:
+        The learner and ``{fraction: model state_dict}``.
+    """
+    mpc = dict(SIM_MPC if mpc is None else mpc)
+    model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=config.seed)
+    learner = Learner(
+        model,
+        buffers,
+        lr=config.lr,
+        batch_size=config.batch_size,
+        train_steps_per_action=config.train_steps_per_action,
+        warmup=config.warmup,
+        refit_every=config.refit_every,
+    )
+    explorer = EpsilonGreedy(
+        env.num_arms,
+        eps_start=config.eps_start,
+        eps_end=config.eps_end,
+        budget=config.exploration_actions,
+        step_px=config.explore_step_px,
+        seed=config.seed,
+    )
+    planner = make_planner(
+        "random", model, workspace_px=env.workspace_px, step_px=config.explore_step_px,
+        seed=config.seed, **mpc,
+    )  # fmt: skip
+    marks = {round(f * config.exploration_actions): f for f in fractions}
+    snapshots: dict[float, dict] = {}
+
+    def keep(lr: Learner) -> None:
+        for mark, frac in marks.items():
+            if frac not in snapshots and lr.actions >= mark:
+                snapshots[frac] = copy.deepcopy(lr.model.state_dict())
+
+    log = RunLog(None, "explore", total=config.exploration_actions, progress=progress)
+    run_mbrl(env, learner, explorer, planner, config, log=log, callback=keep)
+    log.close()
+    return learner, snapshots
+
+
+def evaluate(
+    env,
+    model_state: dict,
+    targets: torch.Tensor,
+    *,
+    step_px=None,
+    max_actions: int = 150,
+    stop_on_success: bool = True,
+    mpc: dict | None = None,
+    seed: int = 0,
+) -> EpisodeResult:
+    """A fixed (fully exploiting) model's MPC on every target at once (``env`` batch ``[K]``)."""
+    mpc = dict(SIM_MPC if mpc is None else mpc)
+    model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed)
+    model.load_state_dict(model_state)
+    planner = make_planner(
+        "random", model, workspace_px=env.workspace_px, step_px=step_px, seed=seed, **mpc
+    )
+    return control(
+        env,
+        planner,
+        max_actions=max_actions,
+        threshold_px2=env.config.success_px2,
+        target_px=targets,
+        stop_on_success=stop_on_success,
+    )
+
+
+def pretrained_lfd(demos, num_points: int, num_arms: int, config: LfDConfig) -> Learner:
+    """A learner whose demonstration buffer holds ``demos`` ``[N]``, pretrained."""
+    model, buffers = make_learner_parts(num_points, num_arms, seed=config.seed)
+    if config.demo_fraction is not None:
+        buffers.demo_fraction = config.demo_fraction
+    buffers.extend_demos(demos)
+    learner = Learner(
+        model,
+        buffers,
+        lr=config.lr,
+        batch_size=config.batch_size,
+        train_steps_per_action=config.train_steps_per_action,
+        warmup=2,
+    )
+    learner.pretrain(config.pretrain_steps)
+    return learner
+
+
+def evaluate_lfd(
+    env,
+    pretrained: Learner,
+    targets: torch.Tensor,
+    config: LfDConfig,
+    *,
+    max_actions: int = 150,
+    mpc: dict | None = None,
+    online: bool = True,
+) -> list[EpisodeResult]:
+    """Algorithm 2 on each target in turn (``env`` batch ``()``), each from the pretrained
+    state (online updates do not carry over from one target to the next)."""
+    mpc = dict(SIM_MPC if mpc is None else mpc)
+    results = []
+    for i, target in enumerate(targets):
+        learner = copy.deepcopy(pretrained)
+        planner = make_planner(
+            "random", learner.model, workspace_px=env.workspace_px, seed=config.seed + i, **mpc
+        )
+        results.append(
+            control(
+                env,
+                planner,
+                max_actions=max_actions,
+                threshold_px2=config.threshold_px2,
+                target_px=target,
+                learner=learner if online else None,
+            )
+        )
+    return results
