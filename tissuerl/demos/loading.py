@@ -197,6 +197,7 @@ def _open(path: Path) -> tuple[DemoMetadata, Iterator[np.ndarray]]:
         from tissuerl.demos.video import Demonstration
 
         demo = Demonstration(path)
+        demo.check()  # size and frame rate against the sidecar, before anything else
     return demo.metadata, demo.frames()
 
 

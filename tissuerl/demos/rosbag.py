@@ -167,8 +167,9 @@ class BagDemonstration:
             )
         if n >= 2:
             dt = np.diff(self._stamps) / 1e9
-            fps = 1.0 / float(np.median(dt))
-            if np.abs(dt - 1.0 / m.fps).max() > 0.1 / m.fps:
+            median = float(np.median(dt))
+            fps = 1.0 / median
+            if median <= 0 or np.abs(dt - median).max() > 0.1 * median:
                 raise DemoError(
                     self.path, "image timestamps are unevenly spaced (more than 10% of a frame)"
                 )

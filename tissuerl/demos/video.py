@@ -148,6 +148,7 @@ def record_source(
     control_period: float,
     classes: tuple[ColorClass, ...],
     max_frames: int | None = None,
+    source_name: str | None = None,
     **kwargs: Any,
 ) -> Demonstration:
     """Records any frame source (a simulated camera, the robot's camera) as a demonstration.
@@ -158,14 +159,19 @@ def record_source(
         control_period: Seconds between robot commands.
         classes: Marker colour classes.
         max_frames: Stop after this many frames (None: until the source ends).
-        **kwargs: ``layout``, ``targets``, ``source`` (a name), ``extra`` for the sidecar.
+        source_name: The sidecar's ``source`` (default: the source's class name).
+        **kwargs: ``layout``, ``targets``, ``extra`` for the sidecar.
 
     Returns:
         The recorded demonstration.
     """
-    kwargs.setdefault("source", type(source).__name__)
     with DemoRecorder(
-        path, fps=source.fps, control_period=control_period, classes=classes, **kwargs
+        path,
+        fps=source.fps,
+        control_period=control_period,
+        classes=classes,
+        source=source_name or type(source).__name__,
+        **kwargs,
     ) as rec:
         while max_frames is None or rec.frames_written < max_frames:
             frame = source.read()

@@ -1,0 +1,39 @@
+"""The ``tissuerl-demo`` command line: inspect, load, to-bag, errors."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from tissuerl.demos.cli import main
+
+
+def test_inspect_prints_and_plots(scripted, tmp_path, capsys):
+    plot = tmp_path / "error.png"
+    assert main(["inspect", str(scripted.demonstration.path), "--plot", str(plot)]) == 0
+    out = capsys.readouterr().out
+    m = scripted.demonstration.metadata
+    assert f"{m.num_frames} frames" in out and f"{m.duration_s:.1f} s" in out
+    assert "error: start" in out
+    assert plot.stat().st_size > 1000 and plot.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_load_and_to_bag(scripted, tmp_path, capsys):
+    path = str(scripted.demonstration.path)
+    bag = tmp_path / "demo.bag"
+    assert main(["to-bag", path, str(bag)]) == 0
+    assert main(["load", path, str(bag)]) == 0
+    out = capsys.readouterr().out
+    steps = scripted.truth.shape[0]
+    assert f"{2 * steps} transitions kept, 0 dropped" in out
+
+
+def test_errors_exit_with_status_2_and_name_the_file(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "tissuerl.demos.cli", "inspect", str(tmp_path / "gone.mkv")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "gone.mkv: no such file" in proc.stderr

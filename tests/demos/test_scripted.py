@@ -1,0 +1,90 @@
+"""The scripted demonstrator: operator-like, seeded, covering the workspace, reducing the error."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tissuerl.demos import Demonstration, ScriptedConfig, load_demonstrations, spread_goals
+from tissuerl.demos.inspect import error_over_time
+from tissuerl.envs import TissueConfig, TissueTask
+
+
+@pytest.fixture(scope="module")
+def task():
+    return TissueTask(TissueConfig())
+
+
+def test_spread_goals_are_seeded_inside_the_workspace_and_spread(task):
+    a = spread_goals(task, 3, np.random.default_rng(0))
+    b = spread_goals(task, 3, np.random.default_rng(0))
+    c = spread_goals(task, 3, np.random.default_rng(1))
+    for (s1, g1), (s2, g2) in zip(a, b, strict=True):
+        assert np.array_equal(s1, s2) and np.array_equal(g1, g2)
+    assert not np.allclose(a[0][1], c[0][1])
+    ws = task.workspace_px
+    centre = ws.mean(axis=1)
+    directions = []
+    for start, goal in a:
+        assert np.all(goal >= ws[:, 0]) and np.all(goal <= ws[:, 1])
+        assert np.all(start >= ws[:, 0]) and np.all(start <= ws[:, 1])
+        # Each arm travels across its square, through the centre region.
+        assert np.all(np.linalg.norm(goal - start, axis=1) > 40)
+        d = goal[0] - centre[0]
+        directions.append(np.arctan2(d[1], d[0]))
+    gaps = np.diff(np.sort(np.mod(directions, 2 * np.pi)))
+    assert gaps.min() > np.pi / 3  # three demonstrations in three different directions
+
+
+def test_scripted_config_validates():
+    with pytest.raises(ValueError, match="speed_px"):
+        ScriptedConfig(speed_px=(3.0, 1.0))
+    with pytest.raises(ValueError, match="min_steps"):
+        ScriptedConfig(min_steps=50, max_steps=10)
+
+
+def test_the_short_demonstration_reduces_the_error(scripted):
+    truth = scripted.truth
+    error = ((truth["next", "tissue_px"] - truth["target_px"]) ** 2).sum((-2, -1))
+    start = ((truth["tissue_px"][0] - truth["target_px"][0]) ** 2).sum()
+    assert error[-1] < 0.5 * start
+    # Hesitations: some commanded moves are exactly zero, the others are not.
+    still = (scripted.commanded.abs().sum((-2, -1)) == 0).sum().item()
+    assert 0 < still < len(scripted.commanded)
+    curve = error_over_time(scripted.demonstration.path)
+    np.testing.assert_allclose(curve.error_px2[1:], error.numpy(), rtol=0.05, atol=2.0)
+
+
+@pytest.mark.slow
+def test_three_demonstrations_with_one_command(tmp_path):
+    """The command a user runs: three demonstrations of 40-120 steps reaching near success."""
+    out = tmp_path / "demos"
+    proc = subprocess.run(
+        [sys.executable, "-m", "tissuerl.demos.cli", "record", str(out), "--seed", "0"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    print(proc.stdout)
+    paths = sorted(out.glob("*.mkv"))
+    assert [p.name for p in paths] == ["demo_000.mkv", "demo_001.mkv", "demo_002.mkv"]
+    success = TissueConfig().success_px2
+    targets = []
+    for p in paths:
+        demo = Demonstration(p)
+        steps = demo.metadata.num_frames - 1
+        assert 40 <= steps <= 120
+        curve = error_over_time(p)
+        assert curve.error_px2[0] > 5 * success
+        assert curve.error_px2[-1] < 2 * success
+        targets.append(np.asarray(demo.metadata.targets))
+    assert (
+        min(np.abs(a - b).max() for a, b in [(targets[0], targets[1]), (targets[1], targets[2])])
+        > 5
+    )
+    summary = load_demonstrations(paths, progress=False, verbose=False)
+    assert summary.kept == sum(Demonstration(p).metadata.num_frames - 1 for p in paths)
