@@ -120,3 +120,45 @@ def test_no_robot_is_a_bounded_connection_error(ros_node) -> None:
     with pytest.raises(RavenConnectionError, match="is r2_control running"):
         RavenLink(topics=RavenTopics(state="/nobody/ravenstate"), connect_timeout_s=0.5).connect()
     assert time.monotonic() - t0 < 3.0
+
+
+CTRL_C_SCRIPT = """
+import sys, time, numpy as np
+from tissuerl.hardware.robot import RavenLink
+from tissuerl.hardware.safety import SafetyLimits
+with RavenLink(limits=SafetyLimits(require_tracking=False, max_step_um=20.0), rate_hz=100) as link:
+    link.command(np.array([[20000.0, 0, 0], [0, 0, 0]]))  # 10 s of motion at 100 x 20 um/s
+    print("moving", flush=True)
+    time.sleep(30)
+"""
+
+
+def test_ctrl_c_stops_motion_and_exits_cleanly(start_fake_raven) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    fake = start_fake_raven("--camera-rate", "0")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CTRL_C_SCRIPT],
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        assert proc.stdout.readline().strip() == "moving"
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        t_int = time.time()
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    time.sleep(0.2)
+    cmds = fake.commands(("applied",))
+    assert any(np.any(c["incr"]) for c in cmds if c["t"] < t_int)  # it was moving
+    assert not any(np.any(c["incr"]) for c in cmds if c["t"] > t_int + 0.1)  # and stopped
+    assert not np.any(cmds[-1]["incr"])  # the last message is a hold
+    assert proc.returncode != 0  # KeyboardInterrupt reached the user, after the clean close

@@ -161,3 +161,10 @@ def test_max_fraction_inside() -> None:
     assert max_fraction_inside(np.array([0.5, 0.5]), np.array([1.0, 0.0]), lo, hi) == 0.5
     assert max_fraction_inside(np.array([0.5, 0.5]), np.array([0.1, -0.1]), lo, hi) == 1.0
     assert max_fraction_inside(np.array([2.0, 0.5]), np.array([0.1, 0.0]), lo, hi) == 0.0
+
+
+def test_default_margin_keeps_predicted_wrists_three_pixels_inside() -> None:
+    m = SafetyMonitor(SafetyLimits(workspace_px=SQUARE_PX))
+    near = np.array([[196.5, 150.0], [150.0, 150.0]])  # u_max 200, margin 3: stop at 197
+    allowed, why = m.check(np.array([[100.0, 0, 0], [0, 0, 0]]), inputs(wrist_px=near))
+    assert allowed[0, 0] == pytest.approx(50.0) and "image workspace" in why

@@ -36,8 +36,10 @@ class SafetyLimits:
         tracking_timeout_s: wrist tracking older than this is lost: hold, seconds.
         require_tracking: hold when no wrist tracking is available. Disable only for moves that
             do not need the camera (for example a dry run that moves nothing).
-        margin_px: predicted wrists are kept this far inside ``workspace_px``, pixels (absorbs
-            the error of the estimated image Jacobian and tracking noise).
+        margin_px: predicted wrists are kept this far inside ``workspace_px``, pixels. The
+            prediction (last frame plus the image Jacobian times what was sent since) misses
+            messages still in flight when the frame was taken (about 1.4 px each at 180 um and
+            125 um per pixel), the Jacobian's error and tracking noise; the margin absorbs them.
 
     Examples:
         >>> limits = SafetyLimits(robot_box_um=(((-5e4,) * 3, (5e4,) * 3),) * 2)
@@ -52,7 +54,7 @@ class SafetyLimits:
     state_timeout_s: float = 0.05
     tracking_timeout_s: float = 0.25
     require_tracking: bool = True
-    margin_px: float = 1.0
+    margin_px: float = 3.0
 
     def __post_init__(self) -> None:
         if self.max_step_um <= 0 or self.max_period_um <= 0:
