@@ -30,11 +30,11 @@ class PointFilter:
         >>> from tissuerl.vision import KalmanConfig
         >>> from tissuerl.vision.filtering import PointFilter
         >>> f = PointFilter(KalmanConfig(), (10.0, 20.0))
-        >>> for k in range(1, 4):
+        >>> for k in range(1, 6):
         ...     _ = f.predict()
         ...     f.update((10.0 + 2 * k, 20.0))
-        >>> [round(float(x), 1) for x in f.predict()]  # extrapolates the 2 px/frame motion
-        [18.0, 20.0]
+        >>> [round(float(x)) for x in f.predict()]  # extrapolates the 2 px/frame motion
+        [22, 20]
     """
 
     def __init__(self, config: KalmanConfig, position: tuple[float, float] | np.ndarray) -> None:

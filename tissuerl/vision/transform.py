@@ -42,11 +42,11 @@ class VisionTransform(Transform):
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
-        >>> from tissuerl.envs import TissueEnv  # doctest: +SKIP
-        >>> env = TransformedEnv(TissueEnv(from_pixels=True), VisionTransform())  # doctest: +SKIP
-        >>> td = env.reset()  # doctest: +SKIP
-        >>> td["tissue_px"].shape, td["tracking_ok"]  # doctest: +SKIP
-        (torch.Size([4, 2]), tensor([True]))
+        >>> from tissuerl.envs import TissueEnv
+        >>> env = TransformedEnv(TissueEnv(from_pixels=True, seed=0), VisionTransform())
+        >>> td = env.reset()
+        >>> td["tissue_px"].shape, td["tissue_found"].all().item(), td["tracking_ok"]
+        (torch.Size([4, 2]), True, tensor([True]))
     """
 
     def __init__(
