@@ -1,10 +1,12 @@
 """Colour segmentation of markers: coarse blobs on a shrunk frame, refined at full resolution.
 
 The paper segments colour, cleans the mask with morphology and takes the mean of each
-contour's points. Doing that on the whole 644 x 482 frame costs ~3 ms per class on one
-core, so blobs are first found on a frame shrunk ``downscale`` times (one HSV conversion,
-one ``inRange`` and one connected-components pass per class) and each blob is then segmented
-again, with the full morphology, in a small full-resolution window around it.
+contour's points. Doing that on the whole 644 x 482 frame costs ~2.5 ms for two classes on
+one core (HSV conversion 0.5 ms, connected components 0.6 ms per class), so blobs are first
+found on a frame shrunk ``downscale`` times (one HSV conversion, then one ``inRange`` and
+one contour pass per class) and each blob is then segmented again, with the full
+morphology, in a small full-resolution window around it. After the first frame a tracker
+passes its predictions and only those windows are searched.
 """
 
 from __future__ import annotations
