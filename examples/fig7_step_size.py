@@ -53,17 +53,6 @@ def trained_snapshots(cache: Path, *, seed: int, explore_envs: int, budget: int,
     return blob
 
 
-def step_metrics(errors: torch.Tensor, *, fast_px2: float = 150.0, tail: int = 50) -> dict:
-    """Per rule: mean actions until below ``fast_px2``, mean error over the last ``tail``."""
-    below = errors < fast_px2
-    first = torch.where(below.any(0), below.float().argmax(0), errors.shape[0]).float()
-    return {
-        "actions_to_150": float(first.mean()),
-        "steady_mean_px2": float(errors[-tail:].mean()),
-        "steady_std_px2": float(errors[-tail:].std(0).mean()),
-    }
-
-
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("runs/paper"))
@@ -80,7 +69,7 @@ def main(argv: list[str] | None = None) -> dict:
     from tissuerl.envs import TissueEnv
     from tissuerl.training import plot_error_curves
     from tissuerl.training.builders import parse_step
-    from tissuerl.training.experiments import evaluate, reachable_targets
+    from tissuerl.training.experiments import evaluate, reachable_targets, step_metrics
 
     cache = args.cache or args.out / "rl_snapshots.pt"
     blob = trained_snapshots(

@@ -25,10 +25,29 @@ __all__ = [
     "explore_with_snapshots",
     "pretrained_lfd",
     "reachable_targets",
+    "step_metrics",
 ]
 
 #: The paper's simulation MPC: N = 5,000 candidates, H = 5.
 SIM_MPC = {"num_candidates": 5000, "horizon": 5}
+
+
+def step_metrics(errors: torch.Tensor, *, fast_px2: float = 150.0, tail: int = 50) -> dict:
+    """How fast and how steady an error curve ``[T + 1, K]`` is (the paper's Fig. 7 reading).
+
+    Returns:
+        ``actions_to_150``: mean over targets of the first action below ``fast_px2`` (T + 1
+        when never); ``steady_mean_px2``: mean error over the last ``tail`` actions;
+        ``steady_std_px2``: mean over targets of the error's spread over them (oscillation).
+    """
+    below = errors < fast_px2
+    never = torch.full((errors.shape[1],), float(errors.shape[0]))
+    first = torch.where(below.any(0), below.float().argmax(0), never)
+    return {
+        "actions_to_150": float(first.mean()),
+        "steady_mean_px2": float(errors[-tail:].mean()),
+        "steady_std_px2": float(errors[-tail:].std(0).mean()),
+    }
 
 
 def reachable_targets(env, seeds: Sequence[int]) -> torch.Tensor:

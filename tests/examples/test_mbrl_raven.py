@@ -1,0 +1,116 @@
+"""examples/mbrl_raven.py as a user runs it: a subprocess with a tiny budget."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from tissuerl.data import MixedReplayBuffer, make_buffer
+
+SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "mbrl_raven.py"
+TINY = [
+    "--candidates", "200", "--horizon", "3", "--max-actions", "4", "--no-progress",
+    "--threads", "1", "--seed", "1",
+]  # fmt: skip
+RL = ["--mode", "rl", "--budget", "120", "--checkpoint-every", "60"]
+
+
+def run(args: list[str], timeout: float = 420) -> subprocess.CompletedProcess:
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=timeout,
+        env=env,
+    )  # fmt: skip
+
+
+def buffers(state: dict) -> MixedReplayBuffer:
+    out = MixedReplayBuffer(make_buffer(1000), make_buffer(1000))
+    out.load_state_dict(state)
+    return out
+
+
+def check_summary(out: Path, max_actions: int) -> dict:
+    summary = json.loads((out / "summary.json").read_text())
+    assert isinstance(summary["success"], bool)
+    assert isinstance(summary["actions"], int) and 0 <= summary["actions"] <= max_actions
+    assert math.isfinite(summary["final_error_px2"]) and summary["final_error_px2"] >= 0
+    assert summary["wall_s"] > 0
+    assert summary["success"] == (summary["final_error_px2"] < 50.0)
+    assert (out / "error.png").read_bytes()[:4] == b"\x89PNG"
+    table = (out / "logs" / "control.csv").read_text().splitlines()
+    assert table[0].startswith("action,") and len(table) == summary["actions"] + 1
+    return summary
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rl_full")
+    proc = run([*RL, *TINY, "--out", str(out)])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
+def test_rl_run_writes_summary_logs_plot_and_video(uninterrupted):
+    summary = check_summary(uninterrupted, 4)
+    assert summary["mode"] == "rl" and summary["exploration_actions"] == 120
+    assert (uninterrupted / "run.mp4").stat().st_size > 1000
+    scalars = uninterrupted / "logs" / "explore" / "scalars"
+    assert {p.stem for p in scalars.glob("*.csv")} >= {"error_px2", "epsilon", "h_star", "loss"}
+    assert len((scalars / "epsilon.csv").read_text().splitlines()) == 120
+
+
+def test_killed_and_resumed_run_continues_the_same_counters_and_buffers(uninterrupted, tmp_path):
+    out = tmp_path / "rl_killed"
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    proc = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *RL, *TINY, "--no-video", "--out", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300
+        while not (out / "checkpoint.pt").exists():
+            assert proc.poll() is None, "the run ended before its first checkpoint"
+            assert time.monotonic() < deadline, "no checkpoint within 300 s"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(timeout=30)
+    assert not (out / "summary.json").exists(), "killed too late: the run had finished"
+    at_kill = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert at_kill["actions"] == 60
+    proc = run([*RL, *TINY, "--no-video", "--out", str(out), "--resume"])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "resumed at action 60" in proc.stderr
+    check_summary(out, 4)
+    full = torch.load(uninterrupted / "checkpoint.pt", weights_only=False)["state"]["learner"]
+    resumed = torch.load(out / "checkpoint.pt", weights_only=False)["state"]["learner"]
+    assert resumed["actions"] == full["actions"] == 120
+    assert resumed["train_steps"] == full["train_steps"]
+    a, b = buffers(full["buffers"]).explore, buffers(resumed["buffers"]).explore
+    assert len(a) == len(b) == 120
+    assert (a[:60] == b[:60]).all()  # identical up to the checkpoint
+    steps = [
+        int(x.split(",")[0])
+        for x in (out / "logs" / "explore" / "scalars" / "error_px2.csv").read_text().split()
+    ]
+    assert steps == list(range(1, 121))  # the log continues without gaps or repeats
+
+
+@pytest.mark.slow
+def test_default_lfd_mode_with_given_demonstrations(scripted_demos, tmp_path):
+    out = tmp_path / "lfd"
+    demos = scripted_demos[0].parent
+    proc = run(["--demos", str(demos), "--pretrain-steps", "300", *TINY, "--out", str(out)])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = check_summary(out, 4)
+    assert summary["mode"] == "lfd" and summary["demo_transitions"] > 50
