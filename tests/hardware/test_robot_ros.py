@@ -64,6 +64,7 @@ def test_large_moves_are_split_under_the_cap_and_paced(start_fake_raven) -> None
         link.command(np.array([[3000.0, 0, 0], [0, -1500.0, 0]]))
         assert link.wait_idle(3.0)
         took = time.monotonic() - t0
+        time.sleep(0.2)  # let the node log the last messages
     moving = [c for c in fake.commands(("applied", "dropped", "lost")) if np.any(c["incr"])]
     assert len(moving) >= 30 and took >= 29 / 200  # 30 messages of <= 100 um at <= 200 Hz
     assert max(np.linalg.norm(c["incr"], axis=1).max() for c in moving) <= 100.0
@@ -162,3 +163,21 @@ def test_ctrl_c_stops_motion_and_exits_cleanly(start_fake_raven) -> None:
     assert not any(np.any(c["incr"]) for c in cmds if c["t"] > t_int + 0.1)  # and stopped
     assert not np.any(cmds[-1]["incr"])  # the last message is a hold
     assert proc.returncode != 0  # KeyboardInterrupt reached the user, after the clean close
+
+
+def test_dry_run_checks_everything_and_sends_nothing(start_fake_raven) -> None:
+    from tissuerl.hardware.camera import MarkerTopicSource
+    from tissuerl.hardware.dry_run import dry_run
+
+    fake = start_fake_raven()
+    with MarkerTopicSource() as markers:
+        report = dry_run(measure=markers)
+    assert report.ok, report.summary()
+    assert report.state.runlevel is RunLevel.PEDAL_DN and report.wrist_px.shape == (2, 2)
+    assert "OK: ready to run" in report.summary()
+    fake.fault(pedal="up")
+    time.sleep(0.05)
+    report = dry_run(state_version="2016")
+    assert not report.ok
+    assert any("state_version='current'" in p for p in report.problems), report.problems
+    assert not fake.commands(("applied", "discarded", "dropped", "lost"))  # nothing was sent

@@ -16,6 +16,7 @@ import importlib
 from typing import Any
 
 __all__ = [
+    "DryRunReport",
     "EXPECTED_MD5",
     "STATE_VERSIONS",
     "FakeWorld",
@@ -44,11 +45,14 @@ __all__ = [
     "ServoResult",
     "VisualServo",
     "decode_image",
+    "dry_run",
     "load_raven_messages",
     "probe_publishers",
 ]
 
 _WHERE = {
+    "DryRunReport": "dry_run",
+    "dry_run": "dry_run",
     "EXPECTED_MD5": "messages",
     "STATE_VERSIONS": "messages",
     "RavenMessages": "messages",

@@ -85,7 +85,9 @@ class FakeRaven:
         self.state_pub = rospy.Publisher("/ravenstate", self.msgs.state, queue_size=1)
         self.image_pub = rospy.Publisher(args.image_topic, Image, queue_size=1)
         self.marker_pub = rospy.Publisher(args.marker_topic, Float32MultiArray, queue_size=1)
-        rospy.Subscriber("/raven_automove", self.msgs.automove, self._on_automove, queue_size=1)
+        # rospy's own queue would drop silently; take every message and apply the robot's
+        # queue-1 rule in step(), where each dropped message is logged
+        rospy.Subscriber("/raven_automove", self.msgs.automove, self._on_automove, queue_size=1000)
         rospy.Subscriber("/fake_raven/fault", String, self._on_fault, queue_size=10)
         self._Image, self._Markers = Image, Float32MultiArray
         self._log({"event": "start", "runlevel": self.runlevel.name, "version": args.state_version})

@@ -19,7 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from tissuerl.hardware.graph import master_uri, probe_publishers, topic_subscribers
+from tissuerl.hardware.graph import (
+    PublisherInfo,
+    master_uri,
+    probe_publishers,
+    topic_subscribers,
+)
 from tissuerl.hardware.messages import (
     RavenState,
     load_raven_messages,
@@ -36,6 +41,7 @@ __all__ = [
     "RavenVersionError",
     "SafetyEvent",
     "ensure_node",
+    "version_mismatch",
 ]
 
 log = logging.getLogger(__name__)
@@ -72,6 +78,20 @@ class SafetyEvent:
     end_s: float
     reason: str
     count: int = 1
+
+
+def version_mismatch(publisher: PublisherInfo, expected: str, version: str) -> RavenVersionError:
+    """The error for a ``raven_state`` publisher whose md5 is not the selected version's."""
+    match = version_for_md5(publisher.md5sum)
+    hint = (
+        f"choose state_version={match!r}"
+        if match
+        else "no shipped version matches: add its .msg text to tissuerl/hardware/msg"
+    )
+    return RavenVersionError(
+        f"robot publishes {publisher.type} with md5 {publisher.md5sum} (node {publisher.node}), "
+        f"tissuerl expects {expected} (state_version={version!r}): {hint}"
+    )
 
 
 def _whole(um: np.ndarray) -> np.ndarray:
@@ -159,18 +179,7 @@ class RavenLink:
         pubs = probe_publishers(self.topics.state, timeout_s=min(1.0, self.connect_timeout_s))
         wrong = [p for p in pubs if p.md5sum != expected]
         if wrong:
-            p = wrong[0]
-            match = version_for_md5(p.md5sum)
-            hint = (
-                f"choose state_version={match!r}"
-                if match
-                else "no shipped version matches: add its .msg text to tissuerl/hardware/msg"
-            )
-            raise RavenVersionError(
-                f"robot publishes {p.type} with md5 {p.md5sum} on {self.topics.state} "
-                f"(node {p.node}), tissuerl expects {expected} "
-                f"(state_version={self.messages.state_version!r}): {hint}"
-            )
+            raise version_mismatch(wrong[0], expected, self.messages.state_version)
         return bool(pubs)
 
     def connect(self) -> RavenState:
