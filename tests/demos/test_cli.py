@@ -28,12 +28,18 @@ def test_load_and_to_bag(scripted, tmp_path, capsys):
     assert f"{2 * steps} transitions kept, 0 dropped" in out
 
 
-def test_errors_exit_with_status_2_and_name_the_file(tmp_path):
+def test_errors_exit_with_status_2_and_name_the_file(tmp_path, capsys):
+    assert main(["inspect", str(tmp_path / "gone.mkv")]) == 2
+    assert "gone.mkv: no such file" in capsys.readouterr().err
+
+
+def test_module_runs_as_a_command():
     proc = subprocess.run(
-        [sys.executable, "-m", "tissuerl.demos.cli", "inspect", str(tmp_path / "gone.mkv")],
+        [sys.executable, "-m", "tissuerl.demos.cli", "--help"],
         capture_output=True,
         text=True,
         timeout=120,
     )
-    assert proc.returncode == 2
-    assert "gone.mkv: no such file" in proc.stderr
+    assert proc.returncode == 0
+    for command in ("record", "teleop", "inspect", "load", "to-bag"):
+        assert command in proc.stdout

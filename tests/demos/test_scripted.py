@@ -82,9 +82,7 @@ def test_three_demonstrations_with_one_command(tmp_path):
         assert curve.error_px2[0] > 5 * success
         assert curve.error_px2[-1] < 2 * success
         targets.append(np.asarray(demo.metadata.targets))
-    assert (
-        min(np.abs(a - b).max() for a, b in [(targets[0], targets[1]), (targets[1], targets[2])])
-        > 5
-    )
+    for a, b in [(0, 1), (1, 2), (0, 2)]:
+        assert np.abs(targets[a] - targets[b]).max() > 5
     summary = load_demonstrations(paths, progress=False, verbose=False)
     assert summary.kept == sum(Demonstration(p).metadata.num_frames - 1 for p in paths)

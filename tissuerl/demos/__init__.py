@@ -13,8 +13,8 @@ the learner sees only the video. Here:
   = wrist displacement, ``("next", ...)``), dropping and counting those that touch an
   occluded or possibly swapped marker; ROS 1 bags (:class:`BagDemonstration`) load the same.
 
-Names load from their submodules on first use, so that loading demonstrations on a robot
-computer does not import MuJoCo, and ``import tissuerl.demos`` stays light.
+Names load from their submodules on first use, so ``import tissuerl.demos`` stays light and
+loading demonstrations does not build a simulator or open a window.
 
 Examples:
     >>> from tissuerl.demos import record_scripted_demos, load_demonstrations  # doctest: +SKIP

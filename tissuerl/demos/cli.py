@@ -37,11 +37,25 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _teleop(args: argparse.Namespace) -> int:
+    import pygame
+
     from tissuerl.demos.teleop import TeleopSession
 
-    with TeleopSession(
-        args.path, seed=args.seed, step_px=args.step_px, frames_per_period=args.frames_per_period
-    ) as session:
+    try:
+        session = TeleopSession(
+            args.path,
+            seed=args.seed,
+            step_px=args.step_px,
+            frames_per_period=args.frames_per_period,
+        )
+    except pygame.error as exc:
+        print(
+            f"tissuerl-demo: error: cannot open a window ({exc}); run it on a desktop, or "
+            "under xvfb-run to try it headless",
+            file=sys.stderr,
+        )
+        return 2
+    with session:
         demo = session.run(max_steps=args.max_steps)
     print(f"recorded {demo}")
     return 0

@@ -38,7 +38,9 @@ class FileSummary:
         frames: Frames read.
         frames_per_period: Frames per control period (the sampling stride).
         kept: Transitions kept.
-        dropped: Dropped transitions by reason (``"occluded"``, ``"swap"``).
+        dropped: Dropped transitions by reason: ``"lost"`` (the tracker lost a marker: not
+            seen for ``max_misses`` frames), ``"occluded"`` (a marker not detected in a frame
+            the transition spans), ``"swap"`` (labels may have changed hands).
     """
 
     path: Path
@@ -125,7 +127,7 @@ def track_demonstration(
     tracker.reset(expected=metadata.layout or None)
     names = tracker.class_names
     pos: dict[str, list[np.ndarray]] = {n: [] for n in names}
-    occluded, swap = [], []
+    lost, occluded, swap = [], [], []
     prev: dict[str, np.ndarray] = {}
     for i, frame in enumerate(frames):
         if frame.shape[:2] != (metadata.height, metadata.width):
@@ -135,8 +137,8 @@ def track_demonstration(
                 f"{metadata.width}x{metadata.height}",
             )
         result = tracker.track(frame)
-        occ = not result.tracking_ok
-        sw = False
+        lost.append(not result.tracking_ok)
+        occ, sw = False, False
         for n in names:
             m = result.measured[n].astype(np.float64)
             found = result.found[n]
@@ -156,7 +158,11 @@ def track_demonstration(
             progress.update(1)
     return _Tracked(
         positions={n: np.stack(v) if v else np.zeros((0, 0, 2)) for n, v in pos.items()},
-        bad={"occluded": np.array(occluded, bool), "swap": np.array(swap, bool)},
+        bad={
+            "lost": np.array(lost, bool),
+            "occluded": np.array(occluded, bool),
+            "swap": np.array(swap, bool),
+        },
     )
 
 
@@ -170,7 +176,7 @@ def _transitions(
     dropped: Counter[str] = Counter()
     for j in range(num):
         span = slice(j * k, (j + 1) * k + 1)
-        for reason in ("occluded", "swap"):  # the first reason found is the one counted
+        for reason in ("lost", "occluded", "swap"):  # the first reason found is counted
             if tracked.bad[reason][span].any():
                 keep[j] = False
                 dropped[reason] += 1

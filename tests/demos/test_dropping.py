@@ -64,3 +64,24 @@ def test_markers_far_apart_keep_every_transition(tmp_path):
     velocity = summary.transitions["next", "tissue_px"] - summary.transitions["tissue_px"]
     np.testing.assert_allclose(velocity[:, 0].numpy(), [[10.0, 0.0]] * 10, atol=0.3)
     np.testing.assert_allclose(velocity[:, 1].numpy(), [[-10.0, 0.0]] * 10, atol=0.3)
+
+
+def test_a_marker_hidden_for_many_frames_is_lost_then_found_again(tmp_path):
+    tissue = _crossing(offset_v=60.0)[0]
+    path = tmp_path / "hidden.mkv"
+    with DemoRecorder(
+        path,
+        fps=2.0,
+        control_period=0.5,
+        classes=TrackerConfig().classes,
+        layout={"tissue": tissue, "robot": ROBOT},
+    ) as rec:
+        for i in range(11):
+            shown = tissue if not 3 <= i <= 8 else np.delete(tissue, 2, axis=0)
+            rec.write(render_scene(shown, ROBOT))
+    summary = load_demonstrations(path, progress=False, verbose=False)
+    # Missed from frame 3, lost from its fifth miss (frame 7, TrackerConfig.max_misses), seen
+    # again at frame 9: transitions 2-5 touch misses, 6-8 touch the lost track.
+    assert summary.dropped == {"occluded": 4, "lost": 3}
+    assert summary.kept == 3
+    np.testing.assert_allclose(summary.transitions["tissue_px"][-1].numpy(), tissue, atol=0.3)
