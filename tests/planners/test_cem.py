@@ -1,7 +1,7 @@
 from __future__ import annotations
 
 import torch
-from conftest import LinearToy
+from planner_toys import LinearToy
 
 from tissuerl.planners import CEM, MOVES, GaussianCEM, RandomShooting
 

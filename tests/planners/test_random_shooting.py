@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import LinearToy, enumerate_best
+from planner_toys import LinearToy, enumerate_best
 from tensordict import TensorDict
 
 from tissuerl.costs import total_error
