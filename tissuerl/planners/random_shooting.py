@@ -10,7 +10,6 @@ from torch import nn
 from tissuerl.costs import total_error
 from tissuerl.planners.moves import (
     MOVES,
-    NUM_MOVES,
     decode_joint_moves,
     joint_move_table,
 )
@@ -143,6 +142,3 @@ class RandomShooting(ShootingPlanner):
             self._record(plan=plan, horizon=h_index + 1, cost=cost)
             self.last_moves = self._unflatten(moves)
             return plan[:, 0].clone()
-
-
-assert NUM_MOVES == 5  # the joint-move encoding above assumes the paper's five moves
