@@ -86,3 +86,22 @@ def test_three_demonstrations_with_one_command(tmp_path):
         assert np.abs(targets[a] - targets[b]).max() > 5
     summary = load_demonstrations(paths, progress=False, verbose=False)
     assert summary.kept == sum(Demonstration(p).metadata.num_frames - 1 for p in paths)
+
+
+def test_explicit_target_sets_are_recorded_in_the_sidecars(tmp_path, task):
+    from tissuerl.demos import record_scripted_demos
+
+    target = task.rest_tissue_px + np.array([[4.0, -3.0]] * task.config.num_points)
+    paths = record_scripted_demos(
+        tmp_path,
+        seed=5,
+        targets=[target],
+        scripted=ScriptedConfig(min_steps=3, max_steps=3),
+        prefix="given",
+    )
+    assert [p.name for p in paths] == ["given_000.mkv"]
+    meta = Demonstration(paths[0]).metadata
+    np.testing.assert_allclose(meta.targets, target)
+    assert meta.num_frames == 4 and meta.source == "scripted-sim"
+    assert meta.extra["seed"] == 5 and meta.extra["demonstrator"]["max_steps"] == 3
+    assert set(meta.layout) == {"tissue", "robot"}

@@ -29,7 +29,7 @@ def _record(args: argparse.Namespace) -> int:
         num_demos=args.num,
         seed=args.seed,
         frames_per_period=args.frames_per_period,
-        springs=args.springs,
+        fast_render=not args.full_render,
         verbose=True,
     )
     print(f"recorded {len(paths)} demonstrations in {time.perf_counter() - t0:.1f} s")
@@ -101,7 +101,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--num", type=int, default=3, help="number of demonstrations")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--frames-per-period", type=int, default=1, help="video frames per 0.5 s")
-    r.add_argument("--springs", action="store_true", help="render the springs (slow)")
+    r.add_argument(
+        "--full-render", action="store_true", help="render exactly like TissueEnv (slower)"
+    )
     r.set_defaults(func=_record)
 
     t = sub.add_parser("teleop", help="drive the simulated arms from the keyboard")

@@ -143,7 +143,8 @@ class ScriptedDemonstrator:
         scripted: How the operator moves.
         frames_per_period: Video frames per control period (``fps = frames_per_period /
             control_period``).
-        springs: Render the spring tendons (slow; see :class:`~tissuerl.demos.SimCamera`).
+        fast_render: The camera's cheaper look (see :class:`~tissuerl.demos.SimCamera`); False
+            renders exactly like ``TissueEnv.render`` (several times slower).
         seed: Seed of the operator's randomness (target sets, speed, tremor, hesitation).
 
     Examples:
@@ -159,10 +160,12 @@ class ScriptedDemonstrator:
         *,
         scripted: ScriptedConfig | None = None,
         frames_per_period: int = 1,
-        springs: bool = False,
+        fast_render: bool = True,
         seed: int | None = None,
     ) -> None:
-        self.driver = SimDriver(config, frames_per_period=frames_per_period, springs=springs)
+        self.driver = SimDriver(
+            config, frames_per_period=frames_per_period, fast_render=fast_render
+        )
         self.config = self.driver.config
         self.scripted = scripted if scripted is not None else ScriptedConfig()
         self.seed = seed
@@ -320,7 +323,7 @@ def record_scripted_demos(
     *,
     scripted: ScriptedConfig | None = None,
     frames_per_period: int = 1,
-    springs: bool = False,
+    fast_render: bool = True,
     targets: Sequence[np.ndarray] | None = None,
     prefix: str = "demo",
     verbose: bool = False,
@@ -336,7 +339,7 @@ def record_scripted_demos(
         config: Task configuration.
         scripted: Operator settings.
         frames_per_period: Video frames per control period.
-        springs: Render the spring tendons (slow).
+        fast_render: The camera's cheaper look (False: the env's exact look, slower).
         targets: Explicit target sets, ``[P, 2]`` pixels each (overrides ``num_demos``).
         prefix: File name prefix.
         verbose: Print one line per demonstration.
@@ -346,7 +349,11 @@ def record_scripted_demos(
     """
     out_dir = Path(out_dir)
     demo = ScriptedDemonstrator(
-        config, scripted=scripted, frames_per_period=frames_per_period, springs=springs, seed=seed
+        config,
+        scripted=scripted,
+        frames_per_period=frames_per_period,
+        fast_render=fast_render,
+        seed=seed,
     )
     try:
         n = num_demos if targets is None else len(targets)

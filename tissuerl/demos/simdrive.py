@@ -20,31 +20,44 @@ __all__ = ["SimCamera", "SimDriver"]
 
 
 class SimCamera:
-    """Renders a tissue's top-down camera, optionally without the spring lattice.
+    """Renders a tissue's top-down camera, by default in a cheaper look with the same markers.
 
-    MuJoCo draws the lattice's ~570 spring tendons as capsules, which costs ~1-3 s a frame in
-    software OpenGL on this kind of machine; with ``springs=False`` (default) they are hidden
-    and a frame takes ~0.1 s. The tissue nodes, the green tissue markers, the grippers and the
-    blue wrist markers are drawn as in the env's own render, so the markers (all that the
-    tracker uses) look the same.
+    Software OpenGL (Mesa's llvmpipe, what ``MUJOCO_GL=egl`` gives on a machine without a
+    GPU) spends most of a frame on the lattice's ~570 spring tendons, drawn as capsules
+    (~1-3 s a frame on a busy 2-core machine), and much of the rest on the 169 finely
+    tessellated node spheres. With ``fast=True`` (default) the springs are hidden and curved
+    geoms are tessellated with 16 x 8 instead of 28 x 16 facets (in this camera's GL context
+    only): ~0.1-0.2 s a frame. The node spheres, the green tissue markers, the grippers
+    and the blue wrist markers stay where they are, and marker centroids measured by
+    :class:`~tissuerl.vision.MarkerTracker` stay within ~0.06 px of the exact projection, as
+    on the full render.
 
     Args:
         sim: The simulated tissue.
-        springs: Draw the spring tendons too (slow, the env's exact look).
+        fast: The cheaper look; False renders exactly like ``TissueEnv.render``.
     """
 
-    def __init__(self, sim: TissueSim, *, springs: bool = False) -> None:
+    def __init__(self, sim: TissueSim, *, fast: bool = True) -> None:
         self.sim = sim
-        self.springs = springs
+        self.fast = fast
         self._renderer: mujoco.Renderer | None = None
         self._option = mujoco.MjvOption()
-        self._option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = springs
+        if fast:
+            self._option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = False
 
     def render(self) -> np.ndarray:
         """The current camera frame, ``[H, W, 3]`` uint8 RGB."""
         if self._renderer is None:
-            s = self.sim.scene
-            self._renderer = mujoco.Renderer(self.sim.model, s.image_height, s.image_width)
+            s, quality = self.sim.scene, self.sim.model.vis.quality
+            saved = quality.numslices, quality.numstacks
+            if self.fast:
+                # Built-in geom meshes are tessellated when the GL context is made; the
+                # model's settings are restored after, so other renderers are unaffected.
+                quality.numslices, quality.numstacks = 16, 8
+            try:
+                self._renderer = mujoco.Renderer(self.sim.model, s.image_height, s.image_width)
+            finally:
+                quality.numslices, quality.numstacks = saved
         self._renderer.update_scene(self.sim.data, camera="top", scene_option=self._option)
         return self._renderer.render()
 
@@ -63,7 +76,7 @@ class SimDriver:
         frames_per_period: Camera frames per control period; the video runs at
             ``frames_per_period / control_period`` fps of simulated time. Must divide the
             physics substeps of a period (100 by default: 1, 2, 4, 5, 10, ...).
-        springs: Render the spring tendons (see :class:`SimCamera`).
+        fast_render: The camera's cheaper look (see :class:`SimCamera`).
 
     Examples:
         >>> driver = SimDriver(frames_per_period=1)  # doctest: +SKIP
@@ -75,7 +88,7 @@ class SimDriver:
         config: TissueConfig | None = None,
         *,
         frames_per_period: int = 1,
-        springs: bool = False,
+        fast_render: bool = True,
     ) -> None:
         self.config = config if config is not None else TissueConfig()
         self.task = TissueTask(self.config)
@@ -86,7 +99,7 @@ class SimDriver:
                 f"got {frames_per_period}"
             )
         self.frames_per_period = int(frames_per_period)
-        self.camera = SimCamera(self.task.sim, springs=springs)
+        self.camera = SimCamera(self.task.sim, fast=fast_render)
         self.steps = 0
 
     @property
