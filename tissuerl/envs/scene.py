@@ -183,6 +183,7 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
 
     node_mass = cfg.mass_kg / (nx * ny)
     node_radius = 0.18 * min(cfg.size_m[0] / (nx - 1), cfg.size_m[1] / (ny - 1))
+    marker_z = node_radius + 0.0005
     marker_nodes = {cfg.node_index(uv): i for i, uv in enumerate(cfg.tissue_uv)}
     for row in range(ny):
         for col in range(nx):
@@ -212,13 +213,14 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
             if (col, row) in marker_nodes:
                 i = marker_nodes[(col, row)]
                 # A flat disc parallel to the image plane projects to a circle centred on the
-                # projection of its centre, so its colour centroid is the exact projection.
+                # projection of its centre, so its colour centroid is the exact projection. It
+                # sits just above the node sphere, which would otherwise show through it.
                 body.add(
                     "geom",
                     name=f"tissue_marker{i}",
                     type="cylinder",
                     size=(cfg.marker_radius_m, 0.0002),
-                    pos=(0, 0, 0.0015),
+                    pos=(0, 0, marker_z),
                     rgba=GREEN,
                     contype=0,
                     conaffinity=0,
@@ -227,7 +229,7 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
                 body.add(
                     "site",
                     name=f"tissue_point{i}",
-                    pos=(0, 0, 0.0015),
+                    pos=(0, 0, marker_z),
                     size=(0.001,),
                     rgba=(0, 0, 0, 0),
                 )
