@@ -28,7 +28,9 @@ def raven_env(start_fake_raven):
         tracker.reset(expected={"robot": start[:2], "tissue": start[2:]})
         target = start[2:] + np.array([[3.0, 2.0], [-2.0, 3.0], [2.0, -1.0], [-1.0, -2.0]])
         # 0.2 s stale limit: a shared 2-core CI box stalls the fake's 1 kHz loop for > 50 ms
-        limits = SafetyLimits(workspace_px=WORKSPACE_PX, state_timeout_s=0.2)
+        limits = SafetyLimits(
+            workspace_px=WORKSPACE_PX, state_timeout_s=0.25, tracking_timeout_s=0.5
+        )
         with RavenLink(limits=limits) as link:
             env = RavenEnv(
                 link,

@@ -12,7 +12,9 @@ from tissuerl.hardware.safety import SafetyLimits
 
 pytestmark = pytest.mark.ros
 
-NO_CAMERA = SafetyLimits(require_tracking=False)
+# A shared 2-core CI box can stall the fake's 1 kHz loop past the 50 ms default; these tests
+# are about other things (the fault tests keep the default).
+NO_CAMERA = SafetyLimits(require_tracking=False, state_timeout_s=0.25)
 
 
 def received_sum(fake) -> np.ndarray:

@@ -168,3 +168,16 @@ def test_default_margin_keeps_predicted_wrists_three_pixels_inside() -> None:
     near = np.array([[196.5, 150.0], [150.0, 150.0]])  # u_max 200, margin 3: stop at 197
     allowed, why = m.check(np.array([[100.0, 0, 0], [0, 0, 0]]), inputs(wrist_px=near))
     assert allowed[0, 0] == pytest.approx(50.0) and "image workspace" in why
+
+
+def test_image_check_also_uses_the_robots_own_report_of_motion() -> None:
+    m = monitor(robot_box_um=None)
+    near = np.array([[196.0, 150.0], [150.0, 150.0]])
+    step = np.array([[100.0, 0, 0], [0, 0, 0]])
+    # nothing sent since the frame, but the robot reports 300 um applied late (a stalled loop)
+    late = np.array([[300.0, 0, 0], [0, 0, 0]])
+    allowed, why = m.check(step, inputs(wrist_px=near, robot_moved_since_track_um=late))
+    assert allowed[0, 0] == pytest.approx(100.0)  # 196 + 3 = 199 px: 1 px = 100 um left
+    late = np.array([[350.0, 0, 0], [0, 0, 0]])
+    allowed, why = m.check(step, inputs(wrist_px=near, robot_moved_since_track_um=late))
+    assert allowed[0, 0] == pytest.approx(50.0) and "image workspace" in why

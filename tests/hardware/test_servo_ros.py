@@ -24,7 +24,13 @@ def servo_session(start_fake_raven, *fake_args: str, period_s: float = 0.5):
 
     fake = start_fake_raven(*fake_args)
     markers = MarkerTopicSource()
-    limits = SafetyLimits(workspace_px=WORKSPACE_PX, robot_box_um=BOX_UM, max_period_um=8000.0)
+    limits = SafetyLimits(
+        workspace_px=WORKSPACE_PX,
+        robot_box_um=BOX_UM,
+        max_period_um=8000.0,
+        state_timeout_s=0.25,  # a loaded CI box stalls the fake's loop past the 50 ms default
+        tracking_timeout_s=0.5,
+    )
     link = RavenLink(limits=limits)
     link.connect()
     servo = VisualServo(link, markers, ServoConfig(tolerance_px=0.3))
@@ -56,8 +62,11 @@ def test_servo_still_converges_under_latency_and_drops(start_fake_raven, fault: 
         fake.fault(**fault)
         home = FakeWorld().home_px
         for offset in ([[10.0, 8.0], [-8.0, -10.0]], [[-6.0, -4.0], [5.0, 9.0]]):
-            result = servo.servo_to(home + np.asarray(offset), period_s=0.5)
-        assert np.all(result.residual_px < 2.0), result  # 40 ms is over a camera frame
+            for _ in range(4):  # periods: a loaded CI box tracks few frames in each
+                result = servo.servo_to(home + np.asarray(offset), period_s=0.5)
+                if np.all(result.residual_px < 1.5):
+                    break
+            assert np.all(result.residual_px < 1.5), result
         if "drop" in fault:
             assert fake.commands(("lost",))  # the fault really did drop messages
     finally:

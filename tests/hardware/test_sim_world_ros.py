@@ -59,7 +59,11 @@ def test_servo_through_sim_camera_and_marker_tracker(start_fake_raven) -> None:
             return result.positions["robot"].astype(np.float64), frame.received_s
 
         ws = world.workspace_px
-        limits = SafetyLimits(workspace_px=tuple(map(tuple, ws.tolist())))
+        limits = SafetyLimits(
+            workspace_px=tuple(map(tuple, ws.tolist())),
+            state_timeout_s=0.25,
+            tracking_timeout_s=0.5,
+        )
         with RavenLink(limits=limits) as link:
             servo = VisualServo(link, measure, ServoConfig(tolerance_px=0.3))
             try:

@@ -162,6 +162,7 @@ class RavenLink:
         self._track_s = -np.inf
         self._px_per_um: np.ndarray | None = None
         self._moved_since_track = np.zeros((num_arms, 3))
+        self._pos_at_track: np.ndarray | None = None
         self._positions: collections.deque[tuple[float, np.ndarray]] = collections.deque(maxlen=500)
         self._history: collections.deque[tuple[float, np.ndarray]] = collections.deque(maxlen=2000)
         self._events: list[SafetyEvent] = []
@@ -300,16 +301,18 @@ class RavenLink:
         with self._lock:
             self._wrist_px = None if wrist_px is None else np.asarray(wrist_px, float).copy()
             self._track_s = measured_s
-            moved = [inc for t, inc in self._history if t > measured_s]
-            self._moved_since_track = (
-                np.sum(moved, axis=0) if moved else np.zeros((self.num_arms, 3))
-            )
+            self._moved_since_track = self.sent_since_um(measured_s)
+            self._pos_at_track = self.positions_at(measured_s)
 
     def sent_since_um(self, t_s: float) -> np.ndarray:
         """Sum of the increments sent after ``t_s`` (monotonic s), microns ``[A, 3]``."""
+        total = np.zeros((self.num_arms, 3))
         with self._lock:
-            moved = [inc for t, inc in self._history if t > t_s]
-        return np.sum(moved, axis=0) if moved else np.zeros((self.num_arms, 3))
+            for t, inc in reversed(self._history):
+                if t <= t_s:
+                    break
+                total += inc
+        return total
 
     def set_image_jacobian(self, px_per_um: np.ndarray) -> None:
         """Image Jacobian per arm, pixels per micron ``[A, 2, 3]``, for the image-space check."""
@@ -351,6 +354,13 @@ class RavenLink:
         """What the safety monitor sees now."""
         now = time.monotonic()
         state = self._state
+        robot_moved = None
+        if state is not None and self._pos_at_track is not None:
+            robot_moved = (
+                state.pos_um[: self.num_arms]
+                - self._pos_at_track
+                + self.sent_since_um(state.received_s)
+            )
         return SafetyInputs(
             runlevel=None if state is None else int(state.runlevel),
             state_age_s=np.inf if state is None else now - state.received_s,
@@ -358,6 +368,7 @@ class RavenLink:
             wrist_px=self._wrist_px,
             tracking_age_s=now - self._track_s,
             moved_since_track_um=self._moved_since_track,
+            robot_moved_since_track_um=robot_moved,
             px_per_um=self._px_per_um,
         )
 

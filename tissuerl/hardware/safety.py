@@ -79,6 +79,11 @@ class SafetyInputs:
         wrist_px: last tracked wrist positions, pixels ``[A, 2]``, or None when tracking is lost.
         tracking_age_s: seconds since ``wrist_px`` was measured.
         moved_since_track_um: increments sent since ``wrist_px`` was measured, microns ``[A, 3]``.
+        robot_moved_since_track_um: the same displacement as the robot reports it (reported
+            position now minus at the frame, plus what was sent since the last report), microns
+            ``[A, 3]``. The image check keeps both predictions inside the square: the first
+            misses commands that the robot applied late (a stalled loop, latency), the second
+            commands still in flight.
         px_per_um: image Jacobian per arm, pixels per micron ``[A, 2, 3]``, or None when unknown.
     """
 
@@ -88,6 +93,7 @@ class SafetyInputs:
     wrist_px: np.ndarray | None = None
     tracking_age_s: float = float("inf")
     moved_since_track_um: np.ndarray | None = None
+    robot_moved_since_track_um: np.ndarray | None = None
     px_per_um: np.ndarray | None = None
 
 
@@ -246,7 +252,10 @@ class SafetyMonitor:
             inside = bool(np.all(px >= lo) and np.all(px <= hi))
             return (1.0, "") if inside else (0.0, "outside image workspace, no image Jacobian")
         jac = np.asarray(inputs.px_per_um[arm], dtype=np.float64)
-        if inputs.moved_since_track_um is not None:
-            px = px + jac @ np.asarray(inputs.moved_since_track_um[arm], dtype=np.float64)
-        s = max_fraction_inside(px, jac @ d, lo, hi)
+        moved = [
+            np.asarray(m[arm], dtype=np.float64)
+            for m in (inputs.moved_since_track_um, inputs.robot_moved_since_track_um)
+            if m is not None
+        ] or [np.zeros(3)]
+        s = min(max_fraction_inside(px + jac @ m, jac @ d, lo, hi) for m in moved)
         return s, "image workspace limit"

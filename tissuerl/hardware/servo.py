@@ -62,7 +62,7 @@ class ServoConfig:
     calib_step_um: float = 1_000.0
     calib_axes: tuple[int, ...] = (0, 1, 2)
     damping_px: float = 0.05
-    broyden_rate: float = 0.3
+    broyden_rate: float = 0.1
     min_motion_um: float = 100.0
     frame_timeout_s: float = 0.5
 
@@ -203,7 +203,7 @@ class VisualServo:
         pos = self._require(self.link.positions_um(), "robot state")
         since, deadline = time.monotonic(), time.monotonic() + timeout_s
         while time.monotonic() - since < quiet_s and time.monotonic() < deadline:
-            time.sleep(0.005)
+            self._observe(self._measured_s)  # waits for the next frame; keeps tracking fresh
             now = self._require(self.link.positions_um(), "robot state")
             if np.any(now != pos):
                 pos, since = now, time.monotonic()
@@ -278,7 +278,8 @@ class VisualServo:
                     self.jacobian.refine(
                         arm, move, wrist_px[arm] - last_px[arm], self.config.broyden_rate
                     )
-            self.link.set_image_jacobian(self.jacobian.matrix)
+            # the link's image-space safety check keeps the calibrated Jacobian: an image
+            # paired with a slightly later robot pose biases the online estimate
         self._last = (wrist_px.copy(), pos.copy())
 
     def servo_to(self, desired_px: np.ndarray, period_s: float) -> ServoResult:
