@@ -12,6 +12,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -37,6 +38,7 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _teleop(args: argparse.Namespace) -> int:
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     import pygame
 
     from tissuerl.demos.teleop import TeleopSession
@@ -134,9 +136,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``tissuerl-demo``; returns the exit status."""
+    args = _parser().parse_args(argv)  # before heavy imports, so --help answers at once
     from tissuerl.demos.metadata import DemoError
 
-    args = _parser().parse_args(argv)
     try:
         return args.func(args)
     except DemoError as exc:
