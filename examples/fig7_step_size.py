@@ -26,10 +26,12 @@ STEPS = {"step 5": 5.0, "step 2": 2.0, "variable": "variable"}
 
 
 def trained_snapshots(cache: Path, *, seed: int, explore_envs: int, budget: int, progress: bool):
-    """RL snapshots at 20..100 % of the budget: from ``cache`` or by exploring now."""
+    """RL snapshots at fractions of the budget: from ``cache`` or by exploring now."""
     if cache.exists():
         blob = torch.load(cache)
-        if blob["seed"] == seed and blob["budget"] == budget:
+        from tissuerl.training.experiments import FRACTIONS
+
+        if (blob["seed"], blob["budget"], tuple(blob["snapshots"])) == (seed, budget, FRACTIONS):
             return blob
     from tissuerl.envs import TissueEnv
     from tissuerl.training import MBRLConfig

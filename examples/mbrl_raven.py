@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> dict:
     mb, lfd = MBRLConfig(exploration_actions=args.budget, seed=args.seed), LfDConfig()
     learner = Learner(
         model, buffers, lr=mb.lr, batch_size=mb.batch_size, warmup=mb.warmup,
-        refit_every=mb.refit_every if args.mode == "rl" else 0,
+        refit_every=mb.refit_every if args.mode == "rl" else 0, normalize=mb.normalize,
     )  # fmt: skip
     uses_model = args.planner != "jacobian"
     planner_kw = dict(

@@ -25,8 +25,9 @@ class MBRLConfig:
         train_steps_per_action: gradient steps per experience collected (paper: 1).
         episode_length: actions per episode before the tissue is reset (paper: 1,000).
         refit_every: refit the model's input/output normalisation on the buffer every this
-            many actions (0: fit once at warm-up). Normalisation is our addition (the paper
-            trains on raw pixels); see ``docs/results.md``.
+            many actions (0: fit once at warm-up).
+        normalize: normalise the model's inputs and outputs (our addition; ``False`` trains
+            on raw pixels as the paper does, and learns far more slowly: ``docs/results.md``).
         seed: seed of every random component of the loop.
     """
 
@@ -40,6 +41,7 @@ class MBRLConfig:
     train_steps_per_action: int = 1
     episode_length: int = 1000
     refit_every: int = 1000
+    normalize: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -67,6 +69,7 @@ class LfDConfig:
             uniform over demonstrations and own experience, one replay memory as in the paper).
         threshold_px2: control stops below this total error (paper: 50 px²).
         max_actions: give up after this many actions.
+        normalize: normalise the model's inputs and outputs (fitted on the demonstrations).
         seed: seed of every random component of the loop.
     """
 
@@ -77,6 +80,7 @@ class LfDConfig:
     demo_fraction: float | None = None
     threshold_px2: float = 50.0
     max_actions: int = 1000
+    normalize: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:

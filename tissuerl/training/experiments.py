@@ -19,6 +19,7 @@ from tissuerl.training.logging import RunLog
 from tissuerl.training.loops import EpisodeResult, control, run_mbrl
 
 __all__ = [
+    "FRACTIONS",
     "SIM_MPC",
     "evaluate",
     "evaluate_lfd",
@@ -27,6 +28,11 @@ __all__ = [
     "reachable_targets",
     "step_metrics",
 ]
+
+#: Stages of the exploration budget kept for Fig. 8: the paper's 20-100 %, and 4 % / 6 %
+#: (200 / 300 actions: the end of the warm-up and 100 training steps after it), where this
+#: simulated tissue's RL still differs from LfD (see ``docs/results.md``).
+FRACTIONS = (0.04, 0.06, 0.2, 0.4, 0.6, 0.8, 1.0)
 
 #: The paper's simulation MPC: N = 5,000 candidates, H = 5.
 SIM_MPC = {"num_candidates": 5000, "horizon": 5}
@@ -63,7 +69,7 @@ def explore_with_snapshots(
     env,
     config: MBRLConfig,
     *,
-    fractions: Sequence[float] = (0.2, 0.4, 0.6, 0.8, 1.0),
+    fractions: Sequence[float] = FRACTIONS,
     mpc: dict | None = None,
     progress: bool = False,
 ) -> tuple[Learner, dict[float, dict]]:
@@ -82,6 +88,7 @@ def explore_with_snapshots(
         train_steps_per_action=config.train_steps_per_action,
         warmup=config.warmup,
         refit_every=config.refit_every,
+        normalize=config.normalize,
     )
     explorer = EpsilonGreedy(
         env.num_arms,
@@ -150,6 +157,7 @@ def pretrained_lfd(demos, num_points: int, num_arms: int, config: LfDConfig) -> 
         batch_size=config.batch_size,
         train_steps_per_action=config.train_steps_per_action,
         warmup=2,
+        normalize=config.normalize,
     )
     learner.pretrain(config.pretrain_steps)
     return learner

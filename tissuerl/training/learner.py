@@ -29,6 +29,8 @@ class Learner:
         train_steps_per_action: gradient steps per new transition.
         warmup: transitions held (both buffers) before training starts.
         refit_every: refit the model's normalisation every this many actions (0: only once).
+        normalize: fit input/output normalisation (our addition); ``False`` trains on raw
+            pixels as the paper does.
 
     Examples:
         >>> from tissuerl.data import MixedReplayBuffer
@@ -48,10 +50,14 @@ class Learner:
         train_steps_per_action: int = 1,
         warmup: int = 200,
         refit_every: int = 0,
+        normalize: bool = True,
     ) -> None:
         self.model = model
         self.buffers = buffers
-        self.trainer = DynamicsTrainer(model, buffers, lr=lr, batch_size=batch_size)
+        self.trainer = DynamicsTrainer(
+            model, buffers, lr=lr, batch_size=batch_size, normalize=normalize
+        )
+        self.normalize = normalize
         self.train_steps_per_action = int(train_steps_per_action)
         self.warmup = int(warmup)
         self.refit_every = int(refit_every)
@@ -65,7 +71,8 @@ class Learner:
 
     def fit_normalization(self) -> None:
         """Refits the model's input/output normalisation on everything held."""
-        self.trainer.fit_normalization()
+        if self.normalize:
+            self.trainer.fit_normalization()
         self._last_refit = self.actions
 
     def pretrain(self, steps: int, *, progress: bool = False) -> list[float]:
@@ -92,7 +99,7 @@ class Learner:
         self.actions += n
         if not train or len(self.buffers) < self.warmup:
             return self.last_loss
-        fitted = bool(self.trainer.members[0].input_norm.fitted)
+        fitted = bool(self.trainer.members[0].input_norm.fitted) or not self.normalize
         if not fitted or (self.refit_every and self.actions - self._last_refit >= self.refit_every):
             self.fit_normalization()
         for _ in range(self.train_steps_per_action * n):
