@@ -39,6 +39,10 @@ def _record(args: argparse.Namespace) -> int:
 
 def _teleop(args: argparse.Namespace) -> int:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    if os.environ.get("SDL_VIDEODRIVER") != "dummy" and os.environ.get("DISPLAY"):
+        # On an X display MuJoCo's default EGL rendering clashes with SDL's window (X
+        # BadAccess in GLXMakeCurrent); GLFW shares the display with it.
+        os.environ.setdefault("MUJOCO_GL", "glfw")
     import pygame
 
     from tissuerl.demos.teleop import TeleopSession

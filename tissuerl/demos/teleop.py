@@ -72,7 +72,10 @@ class TeleopSession:
         step_px: Initial step size, pixels per period.
         frames_per_period: Video frames per control period.
         keys: Key bindings.
-        window: Show the live window (``SDL_VIDEODRIVER=dummy`` makes it headless).
+        window: Show the live window (``SDL_VIDEODRIVER=dummy`` makes it headless). On an
+            X display, MuJoCo's EGL rendering and SDL's window clash (X ``BadAccess`` in
+            ``GLXMakeCurrent``): set ``MUJOCO_GL=glfw`` before importing tissuerl (the
+            ``tissuerl-demo teleop`` command does).
         realtime: Pace control periods at wall-clock time (off: as fast as it steps).
 
     Examples:
@@ -112,12 +115,12 @@ class TeleopSession:
         self._tapped: set[str] = set()
         self.stopped = False
         self.actions: list[np.ndarray] = []
+        self._frame = self.driver.render()  # the camera's GL context before SDL's window
         pygame.display.init()
         size = (self.config.image_width, self.config.image_height)
         self._screen = pygame.display.set_mode(size) if window else None
         if window:
             pygame.display.set_caption("tissuerl teleoperation: WASD / arrows, +/- step, Q quit")
-        self._frame = self.driver.render()
         self.recorder = None
         if path is not None:
             cfg = self.config
