@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -246,8 +246,3 @@ class DemoMetadata:
     def with_(self, **changes: Any) -> DemoMetadata:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
-
-
-def layout_from(names: Sequence[str], arrays: Sequence[np.ndarray]) -> dict[str, list]:
-    """``{name: [[u, v], ...]}`` from parallel sequences of names and ``[N, 2]`` arrays."""
-    return {n: _points(a) for n, a in zip(names, arrays, strict=True)}
