@@ -90,6 +90,7 @@ def test_recorder_leaves_nothing_when_recording_fails(tmp_path):
     rec = DemoRecorder(path, fps=2.0, control_period=0.5, classes=TrackerConfig().classes)
     with pytest.raises(RuntimeError, match="operator fell asleep"), rec:
         rec.write(frame)
+        assert list(tmp_path.glob("*.mkv")) == []  # nothing a glob could take for a demo
         raise RuntimeError("operator fell asleep")
     assert list(tmp_path.iterdir()) == []
 

@@ -8,6 +8,7 @@ the background and moves centroids by tenths of a pixel.
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -31,9 +32,9 @@ _FOURCC = "FFV1"
 class DemoRecorder:
     """Writes frames to a demonstration video and, on success, its sidecar.
 
-    Frames go to a temporary ``*.partial.mkv``; :meth:`close` renames it and writes the sidecar
-    last, so a crash or an exception inside ``with`` leaves no demonstration behind, never a
-    half-written one.
+    Frames go to a temporary file in a hidden ``.recording/`` folder beside ``path``;
+    :meth:`close` moves it into place and writes the sidecar last, so a crash or an exception
+    inside ``with`` leaves no demonstration behind, never a half-written one.
 
     Args:
         path: The video file to make (``.mkv``).
@@ -81,7 +82,9 @@ class DemoRecorder:
         )
         # Validates fps against the control period before anything is written.
         DemoMetadata(width=1, height=1, num_frames=0, **self._meta_args).frames_per_period()
-        self._partial = self.path.with_name(self.path.stem + ".partial" + self.path.suffix)
+        # In a hidden folder beside the target, so that a glob for *.mkv (or a killed
+        # process) never offers a half-written video as a demonstration.
+        self._partial = self.path.parent / ".recording" / self.path.name
         self._writer: cv2.VideoWriter | None = None
         self._size: tuple[int, int] | None = None
         self.frames_written = 0
@@ -92,7 +95,7 @@ class DemoRecorder:
         frame = check_frame(frame)
         size = (frame.shape[1], frame.shape[0])
         if self._writer is None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._partial.parent.mkdir(parents=True, exist_ok=True)
             fourcc = cv2.VideoWriter_fourcc(*_FOURCC)
             self._writer = cv2.VideoWriter(
                 str(self._partial), cv2.CAP_FFMPEG, fourcc, self._meta_args["fps"], size
@@ -120,6 +123,7 @@ class DemoRecorder:
             **self._meta_args,
         )
         os.replace(self._partial, self.path)
+        self._remove_folder()
         meta.write(sidecar_path(self.path))
         self.demonstration = Demonstration(self.path, meta)
         return self.demonstration
@@ -130,6 +134,11 @@ class DemoRecorder:
             self._writer.release()
             self._writer = None
         self._partial.unlink(missing_ok=True)
+        self._remove_folder()
+
+    def _remove_folder(self) -> None:
+        with contextlib.suppress(OSError):  # another recording may still use it
+            self._partial.parent.rmdir()
 
     def __enter__(self) -> DemoRecorder:
         return self
