@@ -8,8 +8,9 @@ updating the model online until the total error is below 50 px². ``--mode rl`` 
 with epsilon-greedy first (Algorithm 1), with checkpoints and ``--resume``.
 
 Writes into ``--out``: ``logs/`` (per-action CSV through torchrl's CSVLogger, one table per
-phase), ``error.png`` (error against action number), ``run.mp4`` (annotated video) and
-``summary.json`` (``final_error_px2``, ``actions``, ``success``, ``wall_s``, ...).
+phase), ``error.png`` (error against action number; ``explore_error.png`` in rl mode),
+``run.mp4`` (annotated video) and ``summary.json`` (``final_error_px2``, ``actions``,
+``success``, ``wall_s``, ...).
 
     python examples/mbrl_raven.py                      # LfD on the simulated tissue
     python examples/mbrl_raven.py --mode rl --out runs/rl
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -195,6 +197,11 @@ def main(argv: list[str] | None = None) -> dict:
         ckpt.save(_final_state(learner, explorer, xplanner), learner.actions)
         log.write_table()
         log.close()
+        plot_error_curves(
+            {"exploration (epsilon-greedy)": [math.nan, *log.column("error_px2")]},
+            args.out / "explore_error.png",
+            title="Error during exploration",
+        )
         summary["exploration_actions"] = learner.actions
     planner = make_planner(args.planner, model, step_px=parse_step(args.step), **planner_kw)
     log = RunLog(logs, "control", total=args.max_actions, progress=not args.no_progress)
