@@ -158,7 +158,11 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
     getattr(root.visual, "global").set_attributes(
         offwidth=max(cfg.image_width, 640), offheight=max(cfg.image_height, 480)
     )
-    root.visual.quality.offsamples = 4
+    # Coarse tessellation: the ~570 springs and 169 nodes dominate software (llvmpipe)
+    # rendering, and 8 slices render about 7x faster than MuJoCo's default 28 while the flat,
+    # symmetric marker discs keep their exact centroids. Multisampling stays on: anti-aliased
+    # marker edges give the tracker sub-pixel centroids.
+    root.visual.quality.set_attributes(offsamples=4, numslices=8, numstacks=4)
     root.visual.headlight.set_attributes(ambient=(0.5, 0.5, 0.5), diffuse=(0.5, 0.5, 0.5))
     root.visual.map.znear = 0.01
 
