@@ -114,3 +114,19 @@ def test_default_lfd_mode_with_given_demonstrations(scripted_demos, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = check_summary(out, 4)
     assert summary["mode"] == "lfd" and summary["demo_transitions"] > 50
+
+
+@pytest.mark.parametrize("planner", ["cem", "jacobian"])
+def test_other_planners_run_in_process(planner, tmp_path):
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import mbrl_raven
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    out = tmp_path / planner
+    summary = mbrl_raven.main(
+        [*RL, "--budget", "30", *TINY, "--planner", planner, "--no-video", "--out", str(out)]
+    )
+    assert summary["planner"] == planner
+    assert ("exploration_actions" in summary) == (planner != "jacobian")  # jacobian: model-free
+    check_summary(out, 4)
