@@ -1,14 +1,12 @@
-"""Builders that turn plain settings into the loops' parts (planners, learners, demos)."""
+"""Builders that turn plain settings into the loops' parts (planners, learners, demo files)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
 
-from tissuerl.data import MixedReplayBuffer, make_buffer, to_transitions
+from tissuerl.data import MixedReplayBuffer, make_buffer
 from tissuerl.models import TissueDynamics
 from tissuerl.planners import CEM, JacobianServo, RandomShooting, StepSchedule
 
@@ -18,7 +16,6 @@ __all__ = [
     "make_learner_parts",
     "make_planner",
     "parse_step",
-    "scripted_transitions",
 ]
 
 PLANNERS = ("random", "cem", "jacobian")
@@ -85,31 +82,6 @@ def make_learner_parts(
         make_buffer(capacity, seed=seed + 1), make_buffer(capacity, seed=seed + 2), seed=seed + 3
     )
     return model, buffers
-
-
-def scripted_transitions(
-    env, targets: Sequence[torch.Tensor], *, actions_per_demo: int = 120, max_step_px: float = 5.0
-):
-    """Ground-truth transitions of a Jacobian-servo "operator" reaching each target.
-
-    A development stand-in for recorded demonstrations (``tissuerl.demos`` records them from
-    video with an operator-like controller): one episode per target, ``actions_per_demo``
-    actions each (the operator keeps refining after reaching the target).
-
-    Returns:
-        Transitions ``[N]`` in the buffer schema.
-    """
-    parts = []
-    for target in targets:
-        servo = JacobianServo(max_step_px=max_step_px, workspace_px=env.workspace_px)
-        start = TensorDict(target_px=torch.as_tensor(target, dtype=torch.float32))
-        td = env.reset(start)
-        for _ in range(actions_per_demo):
-            td = servo(td.clone(False))
-            out = env.step(td)
-            parts.append(to_transitions(out.unsqueeze(0) if out.batch_dims == 0 else out))
-            td = out.get("next")
-    return torch.cat(parts, 0)
 
 
 def demo_files(out_dir: str | Path) -> list[Path]:
