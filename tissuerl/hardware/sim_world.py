@@ -18,6 +18,9 @@ import numpy as np
 
 __all__ = ["SimWorld"]
 
+_SHIFT = 4  # fractional bits of OpenCV's drawing coordinates
+_SUBPX = 1 << _SHIFT
+
 
 class SimWorld:
     """Arm microns -> simulated grippers; simulated markers and camera image.
@@ -153,5 +156,8 @@ class SimWorld:
             if names[i] in occluded or not np.isfinite(u):
                 continue
             colour, radius = ((0, 0, 255), 7) if i < self.num_arms else ((0, 255, 0), 6)
-            cv2.circle(img, (round(u), round(v)), radius, colour, -1, lineType=cv2.LINE_AA)
+            # 4 fractional bits: the disc sits at the sub-pixel position (rounding to whole
+            # pixels would quantise every measurement the tracker makes by up to 0.5 px)
+            centre = (round(u * _SUBPX), round(v * _SUBPX))
+            cv2.circle(img, centre, radius * _SUBPX, colour, -1, cv2.LINE_AA, _SHIFT)
         return img
