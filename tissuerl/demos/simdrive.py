@@ -13,8 +13,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tissuerl.envs import TissueConfig, TissueSimulationError, TissueTask
-from tissuerl.envs.sim import TissueSim
+from tissuerl.envs import TissueConfig, TissueTask
+from tissuerl.envs.sim import TissueSim, step_period
 
 __all__ = ["SimCamera", "SimDriver"]
 
@@ -141,28 +141,25 @@ class SimDriver:
             The ``frames_per_period`` frames taken during the period (the last one at its
             end), or an empty list with ``render=False``.
         """
-        task, sim = self.task, self.sim
+        task = self.task
         action = np.asarray(action, np.float64).reshape(self.config.num_arms, 2)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"non-finite action {action.tolist()}")
-        bound = self.config.max_step_px
-        want, _ = task.clip_to_workspace(sim.wrist_px() + np.clip(action, -bound, bound))
-        path = sim.gripper_path(sim.wrist_mocap_for_px(want), task.nsub)
         every = task.nsub // self.frames_per_period
         frames = []
-        m, d = sim.model, sim.data
-        for k in range(task.nsub):
-            d.mocap_pos[:] = path[k].reshape(-1, 3)
-            mujoco.mj_step(m, d)
-            if (k + 1) % every == 0 and (render or k + 1 == task.nsub):
-                mujoco.mj_kinematics(m, d)  # positions of the current state, for the frame
-                if render:
-                    frames.append(self.camera.render())
+
+        def take_frame(k: int) -> None:
+            frames.append(self.camera.render())
+
+        step_period(
+            [self.sim],
+            [task.command(action).mocap],
+            task.nsub,
+            on_substep=take_frame if render else None,
+            substep_every=every,
+        )
         self.steps += 1
-        if not np.all(np.isfinite(d.qpos)) or sim.min_area_ratio() <= self.config.min_area_ratio:
-            raise TissueSimulationError(
-                f"the tissue became invalid at step {self.steps} (diverged or folded over)"
-            )
+        task.check_valid(f"step {self.steps}")
         return frames
 
     def close(self) -> None:

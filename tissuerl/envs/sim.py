@@ -8,7 +8,7 @@ targets, rewards or episodes (``task.py``) or TorchRL (``tissue_env.py``).
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -205,6 +205,8 @@ def step_period(
     nsub: int,
     rollout: mujoco.rollout.Rollout | None = None,
     thread_data: Sequence[mujoco.MjData] | None = None,
+    on_substep: Callable[[int], None] | None = None,
+    substep_every: int = 1,
 ) -> None:
     """Advance several tissues by one control period while their grippers move to targets.
 
@@ -217,7 +219,13 @@ def step_period(
         nsub: physics steps in the period.
         rollout: a ``mujoco.rollout.Rollout`` thread pool, or None to step serially.
         thread_data: one scratch ``MjData`` per pool thread (required with ``rollout``).
+        on_substep: called with the substep index ``k`` (0-based) after every
+            ``substep_every``-th physics step, with positions up to date, e.g. to render
+            frames inside a period; serial stepping only (not with ``rollout``).
+        substep_every: how often ``on_substep`` is called, in physics steps.
     """
+    if on_substep is not None and rollout is not None:
+        raise ValueError("on_substep needs serial stepping (rollout=None)")
     paths = [sim.gripper_path(t, nsub) for sim, t in zip(sims, targets_mocap, strict=True)]
     if rollout is None:
         for sim, path in zip(sims, paths, strict=True):
@@ -225,6 +233,9 @@ def step_period(
             for k in range(nsub):
                 d.mocap_pos[:] = path[k].reshape(-1, 3)
                 mujoco.mj_step(m, d)
+                if on_substep is not None and (k + 1) % substep_every == 0:
+                    mujoco.mj_kinematics(m, d)
+                    on_substep(k)
             mujoco.mj_kinematics(m, d)
         return
     initial = np.stack([sim._get(_FULL) for sim in sims])

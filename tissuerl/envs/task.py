@@ -11,9 +11,9 @@ import dataclasses
 import numpy as np
 
 from tissuerl.envs.scene import SceneConfig
-from tissuerl.envs.sim import TissueSim, step_period
+from tissuerl.envs.sim import TissueSim, TissueSimulationError, step_period
 
-__all__ = ["TissueConfig", "TissueTask"]
+__all__ = ["TissueConfig", "TissueTask", "WristCommand"]
 
 # The default scene of the task: a 13 x 13 lattice held at two interior patches, with the four
 # markers placed so that they move by tens of pixels while the wrists stay in their squares.
@@ -97,6 +97,21 @@ class TissueConfig:
         return self.scene.image_height
 
 
+@dataclasses.dataclass(frozen=True)
+class WristCommand:
+    """One control period's command, after the action bound and the workspace.
+
+    Args:
+        wrist_px: desired wrist pixels at the end of the period, ``[A, 2]``.
+        clipped: per arm, whether the bound or the workspace changed the action, ``[A]``.
+        mocap: gripper (mocap) positions that put the wrists on ``wrist_px``, metres, ``[A, 3]``.
+    """
+
+    wrist_px: np.ndarray
+    clipped: np.ndarray
+    mocap: np.ndarray
+
+
 class TissueTask:
     """Episode logic over one simulated tissue.
 
@@ -123,6 +138,37 @@ class TissueTask:
         ws = self.workspace_px
         clipped = np.clip(wrist_px, ws[:, 0], ws[:, 1])
         return clipped, np.any(np.abs(clipped - wrist_px) > 1e-9, axis=-1)
+
+    def command(self, action: np.ndarray) -> WristCommand:
+        """Turn an action (wrist displacements, pixels, ``[A, 2]``) into this period's command.
+
+        The action is bounded to ``max_step_px`` and the desired positions clipped into the
+        workspace; both are reported per arm in ``clipped``, never silently applied.
+        """
+        action = np.asarray(action, dtype=np.float64)
+        bound = self.config.max_step_px
+        bounded = np.clip(action, -bound, bound)
+        want, clipped = self.clip_to_workspace(self.sim.wrist_px() + bounded)
+        clipped = clipped | np.any(bounded != action, axis=-1)
+        return WristCommand(want, clipped, self.sim.wrist_mocap_for_px(want))
+
+    def check_valid(self, where: str) -> None:
+        """Raise :class:`TissueSimulationError` if the physics diverged or an element folded.
+
+        Args:
+            where: what to name in the message (e.g. ``"tissue 0 at step 12"``).
+        """
+        if not np.all(np.isfinite(self.sim.data.qpos)):
+            raise TissueSimulationError(
+                f"{where}: the physics diverged (NaN positions); lower SceneConfig.timestep or "
+                "the spring stiffnesses"
+            )
+        ratio = self.sim.min_area_ratio()
+        if ratio <= self.config.min_area_ratio:
+            raise TissueSimulationError(
+                f"{where}: an element folded over (signed area ratio {ratio:.3f}); lower "
+                "SceneConfig.grip_stiffness or the workspace size"
+            )
 
     def initialize_episode(self, random_state: np.random.Generator) -> None:
         """Apply per-episode randomisation and put the tissue in its starting state."""

@@ -13,7 +13,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from tissuerl.costs import is_success, total_error
-from tissuerl.envs.sim import TissueSimulationError, step_period
+from tissuerl.envs.sim import step_period
 from tissuerl.envs.task import TissueConfig, TissueTask
 
 if TYPE_CHECKING:
@@ -236,36 +236,21 @@ class TissueEnv(EnvBase):
         action = tensordict.get("action").reshape(n, a, 2).detach().cpu().double().numpy()
         if not np.all(np.isfinite(action)):
             raise ValueError(f"TissueEnv received a non-finite action: {action.tolist()}")
-        bound = self.config.max_step_px
-        bounded = np.clip(action, -bound, bound)
-        targets, desired = [], []
-        for i, task in enumerate(self.tasks):
-            want, clipped = task.clip_to_workspace(task.sim.wrist_px() + bounded[i])
-            self._last_clipped[i] = clipped | np.any(bounded[i] != action[i], axis=-1)
-            desired.append(want)
-            targets.append(task.sim.wrist_mocap_for_px(want))
+        commands = [task.command(action[i]) for i, task in enumerate(self.tasks)]
         step_period(
-            [t.sim for t in self.tasks], targets, self.tasks[0].nsub, self._pool, self._thread_data
+            [t.sim for t in self.tasks],
+            [c.mocap for c in commands],
+            self.tasks[0].nsub,
+            self._pool,
+            self._thread_data,
         )
-        for i, task in enumerate(self.tasks):
-            self._check_valid(i, task)
-            self._last_residual[i] = np.linalg.norm(task.sim.wrist_px() - desired[i], axis=-1)
+        for i, (task, cmd) in enumerate(zip(self.tasks, commands, strict=True)):
+            task.check_valid(f"tissue {i} at step {self._steps[i] + 1}")
+            self._last_clipped[i] = cmd.clipped
+            self._last_residual[i] = np.linalg.norm(task.sim.wrist_px() - cmd.wrist_px, axis=-1)
         self._steps += 1
         obs = self._observation(done=True)
         return obs if self._vision is None else self._vision(obs)
-
-    def _check_valid(self, i: int, task: TissueTask) -> None:
-        if not np.all(np.isfinite(task.sim.data.qpos)):
-            raise TissueSimulationError(
-                f"tissue {i}: the physics diverged (NaN positions) at step {self._steps[i] + 1}; "
-                "lower SceneConfig.timestep or the spring stiffnesses"
-            )
-        ratio = task.sim.min_area_ratio()
-        if ratio <= self.config.min_area_ratio:
-            raise TissueSimulationError(
-                f"tissue {i}: an element folded over (signed area ratio {ratio:.3f}) at step "
-                f"{self._steps[i] + 1}; lower SceneConfig.grip_stiffness or the workspace size"
-            )
 
     def _observation(self, done: bool) -> TensorDictBase:
         tissue = np.stack([t.sim.tissue_px() for t in self.tasks])
