@@ -75,7 +75,13 @@ def add_ros_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParse
         "--workspace-half-px around each wrist's start)",
     )
     g.add_argument("--workspace-half-px", type=float, default=45.0, help="pixels")
-    g.add_argument("--demo-steps", type=int, default=40, help="control periods per robot demo")
+    g.add_argument(
+        "--demo-steps",
+        type=int,
+        default=70,
+        help="control periods per robot demonstration (3 x 70 transitions pass the 200 of "
+        "warm-up, so the model also learns online from the first MPC action)",
+    )
     g.add_argument(
         "--connect-timeout", type=float, default=10.0, help="bound on each connection wait, s"
     )
@@ -158,7 +164,9 @@ class RosTaskEnv(RavenEnv):
         self._closing = False
         super().__init__(*args, **kwargs)
 
-    def sample_target(self, seed: int, *, margin_px: float = 5.0, settle_steps: int = 3):  # noqa: ANN201
+    def sample_target(
+        self, seed: int, *, margin_px: float = 5.0, settle_steps: int = 3
+    ) -> torch.Tensor:
         """A reachable target: the tissue seen with the wrists at a random placement.
 
         As :meth:`tissuerl.envs.TissueTask.sample_target` does in simulation: the wrists go to
@@ -184,15 +192,12 @@ class RosTaskEnv(RavenEnv):
             wrist = self.camera.result.positions["robot"].astype(np.float64)
             if np.abs(goal_px - wrist).max() < 0.5:
                 break
-            self._plain_step(np.clip(goal_px - wrist, -bound, bound))
+            _checked_step(self, np.clip(goal_px - wrist, -bound, bound), "sampling a target")
         for _ in range(settle_steps):
-            self._plain_step(np.zeros_like(goal_px))
-
-    def _plain_step(self, action: np.ndarray) -> None:
-        _checked_step(self, action, "while sampling a target")
+            _checked_step(self, np.zeros_like(goal_px), "sampling a target")
 
     def close(self, *, raise_if_closed: bool = True) -> None:
-        """Stop the robot (zero increments), close the topics and the ROS node."""
+        """Stop the robot (the link's last message: zero increments), close the topics."""
         if self._closing:
             return
         self._closing = True
@@ -407,7 +412,7 @@ def record_ros_demos(
                     move = move + rng.normal(0.0, tremor_px, move.shape)
                 move = np.clip(wrist + move, lo, hi) - wrist
                 move = np.clip(move, -cfg.max_step_px, cfg.max_step_px)
-                _checked_step(env, move, f"while recording {path.name}")
+                _checked_step(env, move, f"recording {path.name}")
                 recorder.write(env.camera.frame.image)
         paths.append(path)
         print(f"robot demonstration {path.name}: {steps} periods", file=sys.stderr)
@@ -422,7 +427,7 @@ def _checked_step(env: RavenEnv, action: np.ndarray, during: str) -> None:
     out = env.step(td)
     if bool(out["next", "truncated"]) and env._steps < env.config.max_steps:
         raise RavenConnectionError(
-            f"tracking lost {during}: the robot holds; check the camera and the markers "
+            f"tracking lost while {during}: the robot holds; check the camera and the markers "
             f"(safety events: {env.link.events[-3:]})"
         )
 
@@ -469,4 +474,3 @@ def _shutdown() -> None:
 
     if rospy.core.is_initialized():
         rospy.signal_shutdown("tissuerl done")
-    time.sleep(0)
