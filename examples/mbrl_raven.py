@@ -15,6 +15,8 @@ phase), ``error.png`` (error against action number; ``explore_error.png`` in rl 
     python examples/mbrl_raven.py                      # LfD on the simulated tissue
     python examples/mbrl_raven.py --mode rl --out runs/rl
     python examples/mbrl_raven.py --mode rl --out runs/rl --resume   # after a kill
+    python examples/mbrl_raven.py --backend ros --dry-run   # a Raven over ROS 1: check only
+    python examples/mbrl_raven.py --backend ros --ros-master-uri http://raven:11311
 """
 
 from __future__ import annotations
@@ -38,7 +40,11 @@ def make_env(args: argparse.Namespace):
         from tissuerl.envs import TissueEnv
 
         return TissueEnv(seed=args.seed)
-    raise SystemExit(f"unknown backend {args.backend!r}; this build offers: sim")
+    if args.backend == "ros":  # a Raven II/IV, or the fake node, over ROS 1
+        from tissuerl.hardware.backend import make_ros_env
+
+        return make_ros_env(args)
+    raise SystemExit(f"unknown backend {args.backend!r}; this build offers: sim, ros")
 
 
 def make_explore_env(args: argparse.Namespace, env):
@@ -52,7 +58,12 @@ def make_explore_env(args: argparse.Namespace, env):
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--backend", default="sim", help="sim (the simulated tissue)")
+    p.add_argument(
+        "--backend",
+        choices=("sim", "ros"),
+        default="sim",
+        help="sim (the simulated tissue) or ros (a Raven II/IV, or the fake node, over ROS 1)",
+    )
     p.add_argument("--mode", choices=("lfd", "rl"), default="lfd")
     p.add_argument("--planner", choices=("random", "cem", "jacobian"), default="random")
     p.add_argument("--demos", type=Path, help="demonstration video(s) or folder (lfd)")
@@ -73,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    from tissuerl.hardware.backend import add_ros_arguments
+
+    add_ros_arguments(p)
     return p
 
 
@@ -87,6 +101,8 @@ def parse_target(text: str, num_points: int) -> torch.Tensor:
 
 def sample_target(env, seed: int) -> torch.Tensor:
     """A reachable target from the env's own sampling at ``seed``."""
+    if hasattr(env, "sample_target"):  # the robot: the tissue seen at a random wrist placement
+        return env.sample_target(seed)
     env.set_seed(seed)
     return env.reset()["target_px"].clone()
 
@@ -99,6 +115,13 @@ def load_demos(args, env, learner) -> int:
     period = env.config.control_period
     if args.demos is not None:
         paths = demo_files(args.demos)
+    elif args.backend == "ros":  # recorded on the robot, through its camera topic
+        from tissuerl.hardware.backend import record_ros_demos
+
+        paths = record_ros_demos(
+            env, args.out / "demos", num_demos=args.num_demos, steps=args.demo_steps,
+            seed=args.seed,
+        )  # fmt: skip
     else:
         paths = demos.record_scripted_demos(
             args.out / "demos", num_demos=args.num_demos, seed=args.seed
@@ -134,6 +157,12 @@ def make_renderer(env, model):
 
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
+    if args.dry_run:
+        if args.backend != "ros":
+            raise SystemExit("--dry-run checks a robot: use it with --backend ros")
+        from tissuerl.hardware.backend import run_dry
+
+        raise SystemExit(run_dry(args))
     if args.threads:
         torch.set_num_threads(args.threads)
     from tissuerl.training import (

@@ -186,15 +186,8 @@ class RosTaskEnv(RavenEnv):
         self._drive_to(start, settle_steps)
         return torch.as_tensor(target)
 
-    def _drive_to(self, goal_px: np.ndarray, settle_steps: int, max_steps: int = 40) -> None:
-        bound = self.config.max_step_px
-        for _ in range(max_steps):
-            wrist = self.camera.result.positions["robot"].astype(np.float64)
-            if np.abs(goal_px - wrist).max() < 0.5:
-                break
-            _checked_step(self, np.clip(goal_px - wrist, -bound, bound), "sampling a target")
-        for _ in range(settle_steps):
-            _checked_step(self, np.zeros_like(goal_px), "sampling a target")
+    def _drive_to(self, goal_px: np.ndarray, settle_steps: int) -> None:
+        drive_to(self, goal_px, settle_steps, "sampling a target")
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Stop the robot (the link's last message: zero increments), close the topics."""
@@ -380,6 +373,7 @@ def record_ros_demos(
     ws = env.workspace_px.double().numpy()
     lo, hi = ws[:, 0] + 2.0, ws[:, 1] - 2.0
     paths = []
+    home = env.reset()["robot_px"].double().numpy()
     for i in range(num_demos):
         obs = env.reset()
         start = obs["robot_px"].double().numpy()
@@ -416,7 +410,23 @@ def record_ros_demos(
                 recorder.write(env.camera.frame.image)
         paths.append(path)
         print(f"robot demonstration {path.name}: {steps} periods", file=sys.stderr)
+    # the task starts where the demonstrations did, not wherever the last one ended
+    drive_to(env, home, 3, "returning after the demonstrations")
     return paths
+
+
+def drive_to(
+    env: RavenEnv, goal_px: np.ndarray, settle_steps: int, during: str, max_steps: int = 40
+) -> None:
+    """Step the wrists straight to ``goal_px`` (pixels ``[A, 2]``), then hold still."""
+    bound = env.config.max_step_px
+    for _ in range(max_steps):
+        wrist = env.camera.result.positions["robot"].astype(np.float64)
+        if np.abs(goal_px - wrist).max() < 0.5:
+            break
+        _checked_step(env, np.clip(goal_px - wrist, -bound, bound), during)
+    for _ in range(settle_steps):
+        _checked_step(env, np.zeros_like(goal_px), during)
 
 
 def _checked_step(env: RavenEnv, action: np.ndarray, during: str) -> None:
