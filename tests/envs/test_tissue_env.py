@@ -46,11 +46,9 @@ def test_same_seed_same_rollout():
     actions = _actions(8, seed=3)
     a = _rollout(TissueEnv(seed=7), actions)
     b = _rollout(TissueEnv(seed=7), actions)
-    c = _rollout(TissueEnv(seed=8), actions)
     np.testing.assert_allclose(np.stack(a), np.stack(b), atol=1e-5, rtol=0)
     env7, env8 = TissueEnv(seed=7), TissueEnv(seed=8)
     assert not np.allclose(env7.reset()["target_px"], env8.reset()["target_px"])
-    assert len(c) == len(a)
 
 
 def test_observations_change_and_start_is_randomised(env):

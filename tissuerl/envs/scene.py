@@ -2,10 +2,11 @@
 
 The tissue is a planar lattice of point masses joined by springs, the same skeleton as the
 paper's CHAI3D GEL model ("a predefined number of spheres" with mass, spring and damper
-coefficients). We chose a lattice of bodies over a MuJoCo flex sheet because (a) a 13 x 13
-lattice with two slide joints per node and no contacts steps several times faster than a flex
-of the same size on this machine (see ``benchmarks/bench_env.py``), (b) its parameters are
-exactly the paper's (node mass, spring stiffness, damping), and (c) an inverted element is easy
+coefficients). We chose a lattice of bodies over a MuJoCo flex sheet because (a) it is cheap:
+this 13 x 13 lattice with two slide joints per node and no contacts costs about 19 ms per
+0.5 s control period here (``benchmarks/bench_env.py``), against about 70 ms for a 15 x 15
+flex sheet in the project's feasibility probe (not re-measured at equal size), (b) its
+parameters are exactly the paper's (node mass, spring stiffness, damping), and (c) an inverted element is easy
 to detect: the signed area of each lattice triangle stays positive.
 
 Layout (world frame, metres): the sheet lies in the plane z = 0, centred at the origin, x to the
@@ -119,8 +120,8 @@ def node_name(col: int, row: int) -> str:
 def lattice_triangles(nodes: Sequence[int]) -> np.ndarray:
     """Triangles (as node flat indices, row-major, counter-clockwise in the world) of the lattice.
 
-    Each lattice cell is split into four triangles around its diagonals' crossing would need a
-    centre node; we use the two diagonal splits instead, so a fold along either diagonal shows up.
+    Each lattice cell contributes the four triangles of its two diagonal splits, so a fold along
+    either diagonal shows up as a negative signed area.
     """
     nx, ny = nodes
     tris = []

@@ -67,6 +67,9 @@ class TissueSim:
             [m.body(node_name(c, r)).id for r in range(ny) for c in range(nx)]
         )
         self._triangles = lattice_triangles(scene.nodes)
+        self._grip_tendons = np.array(
+            [m.tendon(i).name.startswith("grip") for i in range(m.ntendon)]
+        )
         self._boundary = np.array(
             [r in (0, ny - 1) or c in (0, nx - 1) for r in range(ny) for c in range(nx)]
         )
@@ -101,14 +104,10 @@ class TissueSim:
 
     def set_params(self, stiffness: float | None = None, damping: float | None = None) -> None:
         """Change the lattice spring stiffness (N/m) or the node damping (N s/m) in place."""
-        grip = np.array([n.startswith("grip") for n in self._tendon_names()])
         if stiffness is not None:
-            self.model.tendon_stiffness[~grip] = stiffness
+            self.model.tendon_stiffness[~self._grip_tendons] = stiffness
         if damping is not None:
             self.model.dof_damping[:] = damping
-
-    def _tendon_names(self) -> list[str]:
-        return [self.model.tendon(i).name for i in range(self.model.ntendon)]
 
     # -- named quantities ------------------------------------------------------------------
     def tissue_xyz(self) -> np.ndarray:
