@@ -6,8 +6,8 @@ coefficients). We chose a lattice of bodies over a MuJoCo flex sheet because (a)
 this 13 x 13 lattice with two slide joints per node and no contacts costs about 19 ms per
 0.5 s control period here (``benchmarks/bench_env.py``), against about 70 ms for a 15 x 15
 flex sheet in the project's feasibility probe (not re-measured at equal size), (b) its
-parameters are exactly the paper's (node mass, spring stiffness, damping), and (c) an inverted element is easy
-to detect: the signed area of each lattice triangle stays positive.
+parameters are exactly the paper's (node mass, spring stiffness, damping), and (c) an
+inverted element is easy to detect: the signed area of each lattice triangle stays positive.
 
 Layout (world frame, metres): the sheet lies in the plane z = 0, centred at the origin, x to the
 right and y up as seen by the top-down camera. Boundary nodes are fixed (they carry no joints);
