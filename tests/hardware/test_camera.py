@@ -82,6 +82,7 @@ def test_ros_image_source_reads_the_fake_camera(start_fake_raven, encoding: str)
     with RosImageSource("/camera/image_raw") as camera, MarkerTopicSource() as markers:
         frame = camera.read(timeout_s=5.0)
         assert frame is not None and frame.image.dtype == np.uint8
+        assert 0.0 <= frame.received_s - frame.captured_s < 0.5  # stamped when it was taken
         np.testing.assert_array_equal(frame.image, expected)
         t0 = time.monotonic()
         later = camera.read(after_s=frame.received_s, timeout_s=2.0)

@@ -78,9 +78,13 @@ def test_calibrated_servo_reaches_the_desired_pixels(noise_px: float) -> None:
     link = KinematicLink(world, noise_px=noise_px)
     servo = VisualServo(link, link.measure, ServoConfig(tolerance_px=0.3))
     jac = servo.calibrate()
-    np.testing.assert_allclose(
-        jac[:, :, :2], world.px_per_um[:, :, :2], atol=2e-4 + noise_px * 1e-3
-    )
+    # Each axis is fitted from four +-step moves whose shifts are differences of two noisy
+    # measurements: a standard error of noise * sqrt(2) / (2 * step) per entry. How many
+    # frames the servo reads while the arm settles depends on timing, so the noise drawn does
+    # too: the bound is 4.5 standard errors, plus 2e-4 for whole-micron truncation.
+    step = servo.config.calib_step_um
+    atol = 2e-4 + 4.5 * noise_px * np.sqrt(2) / (2 * step)
+    np.testing.assert_allclose(jac[:, :, :2], world.px_per_um[:, :, :2], atol=atol)
     np.testing.assert_allclose(link.pos, world.home_um, atol=2)  # calibration moves are undone
     desired = world.home_px + np.array([[10.0, -10.0], [-8.0, 6.0]])
     result = servo.servo_to(desired, period_s=0.2)

@@ -42,6 +42,7 @@ def test_servo_through_sim_camera_and_marker_tracker(start_fake_raven) -> None:
     with RosImageSource() as camera, MarkerTopicSource() as truth:
         first = camera.read(timeout_s=20.0)
         assert first is not None
+        assert first.captured_s < first.received_s  # the render's time is not the exposure's
         expected = truth.markers(timeout_s=2.0)
         tracker.reset(expected={"robot": expected[:2], "tissue": expected[2:]})
 
@@ -55,8 +56,8 @@ def test_servo_through_sim_camera_and_marker_tracker(start_fake_raven) -> None:
             result = tracker.track(frame.image)
             if not result.tracking_ok:
                 misses.append(f"lost {result.lost} found {result.found}")
-                return None, frame.received_s
-            return result.positions["robot"].astype(np.float64), frame.received_s
+                return None, frame.captured_s
+            return result.positions["robot"].astype(np.float64), frame.captured_s
 
         ws = world.workspace_px
         limits = SafetyLimits(
@@ -73,12 +74,16 @@ def test_servo_through_sim_camera_and_marker_tracker(start_fake_raven) -> None:
             desired = expected[:2] + np.array([[8.0, -6.0], [-7.0, 5.0]])
             for _ in range(8):  # periods; a loaded 2-core CI box may deliver few frames each
                 result = servo.servo_to(desired, period_s=0.5)
-                if np.all(result.residual_px < 1.0):
+                assert result.reason is None, result
+                # judge where the wrists came to rest, not the period's last (moving) frame
+                time.sleep(0.2)
+                at_rest, _ = measure(time.monotonic(), 2.0)
+                assert at_rest is not None, misses[-3:]
+                if np.all(np.linalg.norm(at_rest - desired, axis=1) < 1.0):
                     break
-            assert result.reason is None
-            assert np.all(result.residual_px < 1.0), result
-            time.sleep(0.2)
+            assert np.all(np.linalg.norm(at_rest - desired, axis=1) < 1.0), (at_rest, result)
             seen = truth.markers(time.monotonic(), 2.0)
-    np.testing.assert_allclose(seen[:2], desired, atol=1.5)  # the simulator agrees
+    np.testing.assert_allclose(seen[:2], at_rest, atol=0.5)  # the tracker sees the simulator
+    np.testing.assert_allclose(seen[:2], desired, atol=1.5)  # so the wrists are there
     assert np.abs(seen[2:] - expected[2:]).max() > 0.5  # and the tissue moved
     assert fake.commands(("applied",))

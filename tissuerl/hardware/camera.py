@@ -36,15 +36,20 @@ class Frame:
 
     Attributes:
         image: RGB uint8 ``[H, W, 3]``.
-        stamp_s: the message's header stamp, seconds (sender's clock).
+        stamp_s: the message's header stamp, seconds (sender's clock): when the image was taken.
         received_s: ``time.monotonic()`` at arrival, seconds.
         seq: count of frames received by this source.
+        captured_s: when the image was taken on this machine's ``time.monotonic()`` clock:
+            ``received_s`` less the frame's age at arrival (ROS time minus ``stamp_s``, never
+            negative). A frame shows the robot where it was then, not where it was on arrival;
+            with a camera on another computer this needs the clocks synchronised (chrony/NTP).
     """
 
     image: np.ndarray
     stamp_s: float
     received_s: float
     seq: int
+    captured_s: float
 
 
 def decode_image(msg: Any) -> np.ndarray:
@@ -136,7 +141,11 @@ class RosImageSource(_TopicSource):
         super().__init__(topic, Image)
 
     def _convert(self, msg: Any, received_s: float, seq: int) -> Frame:
-        return Frame(decode_image(msg), msg.header.stamp.to_sec(), received_s, seq)
+        import rospy
+
+        stamp_s = msg.header.stamp.to_sec()  # an unstamped image (0) counts as taken on arrival
+        age_s = max(rospy.Time.now().to_sec() - stamp_s, 0.0) if stamp_s > 0 else 0.0
+        return Frame(decode_image(msg), stamp_s, received_s, seq, received_s - age_s)
 
     def read(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> Frame | None:
         """The newest frame received after ``after_s`` (monotonic s), or None on timeout."""

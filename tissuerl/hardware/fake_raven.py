@@ -189,6 +189,7 @@ class FakeRaven:
         """The image and ground-truth marker messages for the current arm positions."""
         import rospy
 
+        stamp = rospy.Time.now()  # the exposure: a camera driver stamps capture, not publish
         with self.lock:
             pos, occluded = self.pos_um.copy(), set(self.occluded)
         self.world.advance(pos, 1.0 / max(self.args.camera_rate, 1.0))
@@ -196,7 +197,7 @@ class FakeRaven:
         enc = self.args.image_encoding
         img = {"rgb8": rgb, "bgr8": rgb[..., ::-1], "mono8": rgb.mean(axis=2).astype(np.uint8)}[enc]
         msg = self._Image()
-        msg.header.stamp = rospy.Time.now()
+        msg.header.stamp = stamp
         msg.header.frame_id = "camera"
         msg.height, msg.width = img.shape[:2]
         msg.encoding, msg.is_bigendian = enc, 0

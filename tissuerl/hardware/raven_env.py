@@ -75,7 +75,7 @@ class TrackedCamera:
 
     def __call__(self, after_s: float, timeout_s: float) -> tuple[np.ndarray | None, float]:
         ok = self.update(after_s, timeout_s)
-        when = self.frame.received_s if self.frame is not None else time.monotonic()
+        when = self.frame.captured_s if self.frame is not None else time.monotonic()
         if not ok:
             return None, when
         # The servo closes its loop on the raw centroids: the Kalman estimate lags a moving
