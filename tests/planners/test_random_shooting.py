@@ -80,19 +80,32 @@ def test_fast_and_generic_rollouts_agree(scene):
 
     g = torch.Generator().manual_seed(0)
     disp = torch.randint(-5, 6, (4, 6, 2, 300), generator=g).float()
+    # two envs with their own wrists and targets: each env's bias must use its own target
+    shift = torch.tensor([0.0, 1.0]).view(2, 1, 1)
     args = (
         scene["tissue"].expand(2, 4, 2),
-        scene["robot"].expand(2, 2, 2),
-        (scene["tissue"] + 3).expand(2, 4, 2),
+        scene["robot"] + 4 * shift,
+        scene["tissue"] + 3 - 9 * shift,
         disp,
     )
     fast = CandidateRollout(model, workspace_px=scene["workspace"]).prefix_costs(*args).clone()
     generic = CandidateRollout(Wrapped(model), workspace_px=scene["workspace"]).prefix_costs(*args)
     torch.testing.assert_close(fast, generic, rtol=1e-4, atol=1e-2)
+    assert not torch.allclose(fast[:, 0], fast[:, 1])
     custom = CandidateRollout(
         model, workspace_px=scene["workspace"], cost_fn=lambda t, g: total_error(t, g) * 2
     )
     torch.testing.assert_close(custom.prefix_costs(*args), 2 * fast, rtol=1e-4, atol=1e-2)
+    # displacements in steps of a per-env step size, as RandomShooting passes them
+    step = torch.tensor([2.0, 0.5])
+    units = (*args[:3], disp / 5.0)
+    scaled = CandidateRollout(model, workspace_px=scene["workspace"]).prefix_costs(
+        *units, step_px=step
+    )
+    expected = CandidateRollout(Wrapped(model), workspace_px=scene["workspace"]).prefix_costs(
+        *args[:3], disp / 5.0 * step.view(1, 1, 2, 1)
+    )
+    torch.testing.assert_close(scaled, expected, rtol=1e-4, atol=1e-2)
 
 
 def test_same_seed_same_plan_and_batches(toy, scene):
@@ -168,3 +181,16 @@ def test_plans_on_cuda(toy, scene):
     target = _target(toy, scene, [(2, 3), (2, 0)], 5.0)
     fast.plan(scene["tissue"][None].cuda(), scene["robot"][None].cuda(), target[None].cuda())
     assert fast.last_cost.item() < 1e-2
+
+
+def test_sampled_moves_are_uniform_and_independent():
+    planner = RandomShooting(TissueDynamics(seed=0), num_candidates=50_000, horizon=6, seed=3)
+    moves = (planner._sample_moves((2, 6, 1, 50_000)) + 2).long()  # [A, H, B, N], 0..4
+    freq = torch.bincount(moves.flatten(), minlength=5) / moves.numel()
+    assert (freq - 0.2).abs().max() < 0.003  # 600,000 draws: standard error 0.0005
+    # pairs of arms, of consecutive steps and of steps two apart (here, digits k and k + 1 of
+    # the same random draw) are uniform over 25: the moves are independent
+    pairs = [(moves[0], moves[1]), (moves[:, :-1], moves[:, 1:]), (moves[:, :-2], moves[:, 2:])]
+    for a, b in pairs:
+        joint = torch.bincount((a * 5 + b).flatten(), minlength=25) / a.numel()
+        assert (joint - 0.04).abs().max() < 0.004, joint  # standard error < 0.0005

@@ -2,22 +2,24 @@
 
 from __future__ import annotations
 
-import sys
+import math
 
 import torch
 from torch import nn
 
 from tissuerl.costs import total_error
-from tissuerl.planners.moves import (
-    MOVES,
-    decode_joint_moves,
-    joint_move_table,
-)
+from tissuerl.planners.moves import MOVES
 from tissuerl.planners.rollout import CostFn, best_prefix
 from tissuerl.planners.schedule import StepSchedule
 from tissuerl.planners.shooting import ShootingPlanner
 
 __all__ = ["RandomShooting"]
+
+#: Moves per 31-bit random draw (see ``RandomShooting._sample_moves``).
+_DIGITS = 6
+#: The sampler's move ``c + 2`` -> index in :data:`~tissuerl.planners.moves.MOVES`
+#: (left, up, stop, down, right).
+_ORDER = torch.tensor([1, 3, 0, 4, 2])
 
 
 class RandomShooting(ShootingPlanner):
@@ -79,35 +81,52 @@ class RandomShooting(ShootingPlanner):
             device=device,
         )
         self.last_moves: torch.Tensor | None = None
-        self._table: torch.Tensor | None = None
-        self._disp: torch.Tensor | None = None
+        self._digits: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._on_device: tuple[torch.Tensor, torch.Tensor] | None = None
+        self._bufs: dict[str, torch.Tensor] = {}
 
-    def _joint_table(self, num_arms: int) -> torch.Tensor:
-        """Unit displacement rows of every joint move, ``[2A, 5**A]``."""
-        if (
-            self._table is None
-            or self._table.shape[0] != 2 * num_arms
-            or self._table.device != self.device
-        ):
-            table = joint_move_table(num_arms, self.device)
-            self._table = table.reshape(table.shape[0], -1).T.contiguous()
-        return self._table
+    def _kept(self, name: str, shape: tuple[int, ...], dtype=torch.float32) -> torch.Tensor:
+        """A buffer kept between calls: fresh megabyte tensors cost page faults here."""
+        buf = self._bufs.get(name)
+        if buf is None or buf.shape != shape or buf.device != self.device:
+            buf = self._bufs[name] = torch.empty(shape, dtype=dtype, device=self.device)
+        return buf
 
-    def _sample_joint(self, count: int, num_joint: int) -> torch.Tensor:
-        """``count`` uniform joint-move indices in ``[0, num_joint)``."""
-        if num_joint > 256 or sys.byteorder != "little":
-            return torch.randint(
-                0, num_joint, (count,), generator=self.generator, device=self.device
-            )
-        # torch.randint costs ~10 ns a draw here; one 64-bit draw gives three 16-bit chunks,
-        # mapped to [0, K) by multiply-shift (bias below K / 2**16, < 0.4% for K <= 256).
-        words = (count + 2) // 3
-        raw = torch.empty(words, dtype=torch.int64, device=self.device).random_(
-            generator=self.generator
-        )
-        chunks = raw.view(torch.int16).view(words, 4)[:, :3].reshape(-1)[:count]
-        idx = chunks.to(torch.int32).bitwise_and_(0xFFFF)
-        return idx.mul_(num_joint).bitwise_right_shift_(16)
+    def _sample_moves(self, shape: tuple[int, ...]) -> torch.Tensor:
+        """Uniform moves as ``c = -2..2`` (float32 ``shape``, in the sampler's ``_ORDER``)."""
+        count = math.prod(shape)
+        words = -(-count // _DIGITS)
+        # Random bits are the cost here (~6 ns per 32-bit draw), so each 31-bit draw gives
+        # _DIGITS moves: the base-5 digits of u = draw / 2**31, digit_k = F_(k+1) - 5 F_k with
+        # F_k = floor(u 5**k), exact in float64. Adding integer offsets o_k (o_(k+1) = 5 o_k - 2)
+        # inside the floor yields c = digit - 2 directly. The last digit deviates from uniform
+        # by < 5**_DIGITS / 2**31 (< 1e-5); torch.randint would spend 64 bits on every move.
+        raw = self._kept("raw", (words,), torch.int32).random_(generator=self.generator)
+        scale, offset = self._digit_constants()
+        wide = self._kept("wide", (words,), torch.float64).copy_(raw)
+        floors = self._kept("floors", (_DIGITS + 1, words), torch.float64)
+        torch.addcmul(offset, scale, wide, out=floors).floor_()
+        small = self._kept("floors32", (_DIGITS + 1, words)).copy_(floors)  # |F| < 2**24: exact
+        moves = self._kept("moves", (_DIGITS, words))
+        torch.add(small[1:], small[:-1], alpha=-5.0, out=moves)
+        return moves.view(-1)[:count].view(shape)
+
+    def _tables(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``_ORDER`` and :data:`MOVES` on the device."""
+        if self._on_device is None or self._on_device[0].device != self.device:
+            self._on_device = (_ORDER.to(self.device), MOVES.to(self.device))
+        return self._on_device
+
+    def _digit_constants(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``5**k / 2**31`` and the offsets ``o_k``, each ``[_DIGITS + 1, 1]`` float64."""
+        if self._digits is None or self._digits[0].device != self.device:
+            k = torch.arange(_DIGITS + 1, dtype=torch.float64)
+            offset = torch.zeros(_DIGITS + 1, dtype=torch.float64)
+            for i in range(1, _DIGITS + 1):
+                offset[i] = 5 * offset[i - 1] - 2
+            scale = 5.0**k * 2.0**-31
+            self._digits = (scale[:, None].to(self.device), offset[:, None].to(self.device))
+        return self._digits
 
     def plan(
         self, tissue_px: torch.Tensor, robot_px: torch.Tensor, target_px: torch.Tensor
@@ -116,29 +135,27 @@ class RandomShooting(ShootingPlanner):
             batch, num_arms = robot_px.shape[0], robot_px.shape[-2]
             horizon, n = self.horizon, self.num_candidates
             step = self.step_sizes(tissue_px, target_px)
-            table = self._joint_table(num_arms)
-            k = table.shape[1]
-            joint = self._sample_joint(horizon * batch * n, k)
-            # Scale the tiny table per env instead of the big displacement tensor, and gather
-            # into a kept buffer: fresh megabyte outputs cost page faults at this budget.
-            scaled = (table[:, None, :] * step.view(1, batch, 1)).reshape(2 * num_arms, batch * k)
-            index = joint
-            if batch > 1:
-                offset = torch.arange(batch, device=self.device, dtype=joint.dtype) * k
-                index = (joint.view(horizon, batch, n) + offset.view(1, batch, 1)).view(-1)
-            shape = (2 * num_arms, horizon * batch * n)
-            if self._disp is None or self._disp.shape != shape or self._disp.device != self.device:
-                self._disp = torch.empty(shape, device=self.device)
-            torch.index_select(scaled, 1, index, out=self._disp)
-            disp = self._disp.view(2 * num_arms, horizon, batch, n)
+            moves = self._sample_moves((num_arms, horizon, batch, n))
+            # Unit displacements straight from c (a table lookup costs more than all of this):
+            # du = trunc(c / 2), dv = c - 2 du give left, up, stop, down, right for c = -2..2;
+            # the rollout scales them by the step.
+            disp = self._kept("disp", (num_arms, 2, horizon, batch, n))
+            torch.mul(moves, 0.5, out=disp[:, 0]).trunc_()
+            torch.add(moves, disp[:, 0], alpha=-2.0, out=disp[:, 1])
             costs = self.rollout.prefix_costs(
-                tissue_px, robot_px, target_px, disp, max_step_px=float(step.max())
+                tissue_px,
+                robot_px,
+                target_px,
+                disp.view(2 * num_arms, horizon, batch, n),
+                max_step_px=float(step.max()),
+                step_px=step,
             )
             h_index, cand, cost = best_prefix(costs)
             envs = torch.arange(batch, device=self.device)
-            best_joint = joint.view(horizon, batch, n)[:, envs, cand].T  # [B, H]
-            moves = decode_joint_moves(best_joint, num_arms)  # [B, H, A]
-            plan = MOVES.to(self.device)[moves] * step.view(batch, 1, 1, 1)
+            best = moves[:, :, envs, cand].permute(2, 1, 0)  # [B, H, A], c = -2..2
+            order, unit = self._tables()
+            chosen = order[(best + 2.0).long()]  # move indices in MOVES' order
+            plan = unit[chosen] * step.view(batch, 1, 1, 1)
             self._record(plan=plan, horizon=h_index + 1, cost=cost)
-            self.last_moves = self._unflatten(moves)
+            self.last_moves = self._unflatten(chosen)
             return plan[:, 0].clone()

@@ -46,13 +46,23 @@ class CandidateRollout:
 
     Models with a ``fused_layers()`` method (:class:`~tissuerl.models.TissueDynamics` and its
     ensemble) take a fast path written for the paper's budget (10,000 candidates x 12 steps in
-    a few milliseconds on two CPU cores): normalisation is folded into the weights; states live
-    in one pre-allocated ``[H + 1, rows, candidates]`` buffer laid out
-    ``[robot, 1, tissue]`` so that one window of it, ``[r_h, 1, T_h, r_{h+1}]``, is the whole
-    first-layer input (robot position, bias, tissue, and the displacement as
-    ``r_{h+1} - r_h`` folded into the weights); every product writes into pre-allocated memory,
-    since allocating megabyte temporaries costs as much as the arithmetic. Any other model is
-    called through ``model.velocity(tissue_px, robot_px, action)``, step by step.
+    a few milliseconds on two CPU cores), where each torch op costs several microseconds of
+    dispatch and most ops stream a few hundred kilobytes:
+
+    - normalisation is folded into the weights (``fused_layers()``);
+    - the state is the tissue's *error* from the target, ``E = T - target``, so the cost is a
+      plain sum of squares and the target becomes a per-env first-layer bias;
+    - states live in one pre-allocated ``[H + 1, rows, candidates]`` buffer laid out
+      ``[robot, env indicators, error]``, so one window of it, ``[r_h, 1_b, E_h, r_{h+1}]``, is
+      the whole first-layer input (the displacement ``r_{h+1} - r_h`` folded into the weights,
+      the indicator rows carrying each env's bias);
+    - every product writes into kept memory (fresh megabyte tensors cost page faults), and
+      views are made once per shape.
+
+    Any other model is called through ``model.velocity(tissue_px, robot_px, action)``, step by
+    step. The fast path notices in-place changes to the model's tensors (training steps,
+    ``load_state_dict``, fitting the normalisers); a model whose tensors are *replaced* needs
+    a new rollout (planners make one when moved with ``.to(device)``).
 
     Args:
         model: the world model (``velocity``; ``fused_layers`` optional).
@@ -71,14 +81,20 @@ class CandidateRollout:
         self.model = model
         self.cost_fn = cost_fn
         self.workspace_px = workspace_px
-        self._buffers: dict[tuple, dict[str, torch.Tensor]] = {}
+        self._buffers: dict[tuple, dict] = {}
         self._weights_key: tuple | None = None
-        self._weights: tuple[torch.Tensor, list[torch.Tensor], Callable] | None = None
+        self._weights: tuple | None = None
+        self._tensors: list[torch.Tensor] | None = None
+        self._bounds: tuple = (None, None, None)  # (workspace_px, key, bounds)
 
     # -- fast path -------------------------------------------------------------------------
     def _model_version(self) -> tuple:
-        tensors = list(self.model.parameters()) + list(self.model.buffers())
-        return tuple((id(t), t._version, t.device) for t in tensors)
+        # Walking the module tree costs ~50 us a call: keep its tensors and read their version
+        # counters, which every in-place update bumps (optimiser steps, load_state_dict,
+        # Normalizer.fit). Planners rebuild their rollout when moved to another device.
+        if self._tensors is None:
+            self._tensors = list(self.model.parameters()) + list(self.model.buffers())
+        return tuple(t._version for t in self._tensors)
 
     def _fused_weights(self, num_robot_rows: int):
         key = self._model_version()
@@ -88,66 +104,78 @@ class CandidateRollout:
             s = weights[0].shape[1] - 2 * r
             w1 = weights[0]
             w_t, w_r, w_a = w1[:, :s], w1[:, s : s + r], w1[:, s + r :]
-            first = torch.cat([w_r - w_a, biases[0][:, None], w_t, w_a], 1).contiguous()
             rest = [
                 torch.cat([w, b[:, None]], 1).contiguous()
                 for w, b in zip(weights[1:], biases[1:], strict=True)
             ]
-            self._weights = (first, rest, ACTIVATIONS[activation][1])
+            # first layer on the window [r_h, env indicators, E_h, r_{h+1}]; the indicator
+            # columns (bias b1 + W_t target per env) are written per call
+            self._weights = (w_r - w_a, w_t, w_a, biases[0], rest, ACTIVATIONS[activation][1])
             self._weights_key = key
         return self._weights
 
-    def _buffer(
-        self, key: tuple, shapes: dict[str, tuple[int, ...]], device
-    ) -> dict[str, torch.Tensor]:
+    def _buffers_for(self, horizon, batch, n, r, s, width, hidden, device) -> dict:
+        """Kept buffers and views for one ``(H, B, N)``, with their constant rows filled."""
+        key = (horizon, batch, n, r, s, width, tuple(hidden), device)
         bufs = self._buffers.get(key)
-        if bufs is None:
-            self._buffers.clear()  # keep one shape: planners use one (H, B, N) at a time
-            bufs = {name: torch.empty(shape, device=device) for name, shape in shapes.items()}
-            self._buffers[key] = bufs
-        return bufs
-
-    def _views(self, bufs, horizon, rows, r, batch, n):
-        # Slicing is not free at this budget (hundreds of views per call): make them once.
-        views = bufs.get("views")
-        if views is None:
-            state = bufs["state"]
-            flat = state.view(-1, state.shape[-1])
-            views = [
+        if bufs is not None:
+            return bufs
+        self._buffers.clear()  # keep one shape: planners use one (H, B, N) at a time
+        m, rows = batch * n, r + batch + s
+        state = torch.empty(horizon + 1, rows, m, device=device)
+        state[:, r : r + batch].view(horizon + 1, batch, batch, n).zero_()
+        for b in range(batch):  # env indicator rows: 1 on that env's candidates
+            state[:, r + b].view(horizon + 1, batch, n)[:, b].fill_(1.0)
+        hid = [torch.empty(h + 1, m, device=device) for h in hidden]
+        for buf in hid:
+            buf[-1].fill_(1.0)  # the bias row
+        flat = state.view(-1, m)
+        bufs = {
+            "state": state,
+            "hid": hid,
+            "pre": [buf[:-1] for buf in hid],
+            "first": torch.empty(width, 2 * r + batch + s, device=device),
+            "sq": torch.empty(s, m, device=device),
+            "ones": torch.ones(1, s, device=device),
+            "cost": torch.empty(horizon, batch, n, device=device),
+            # Slicing is not free at this budget (hundreds of views per call): make them once.
+            "steps": [
                 (
-                    flat[h * rows : h * rows + rows + r],  # [r_h, 1, T_h, r_{h+1}]
-                    state[h, r + 1 :],
-                    state[h + 1, r + 1 :],
-                    state[h, :r].view(r, batch, n),
-                    state[h + 1, :r].view(r, batch, n),
-                    bufs["cost"][h],
+                    flat[h * rows : h * rows + rows + r],  # [r_h, indicators, E_h, r_{h+1}]
+                    state[h, r + batch :],  # E_h
+                    state[h + 1, r + batch :],  # E_{h+1}
+                    state[h, :r].view(r, batch, n),  # r_h
+                    state[h + 1, :r].view(r, batch, n),  # r_{h+1}
                 )
                 for h in range(horizon)
-            ]
-            bufs["views"] = views
-        return views
+            ],
+        }
+        self._buffers[key] = bufs
+        return bufs
 
-    def _fused(self, tissue, robot, target, disp, bounds, max_step_px) -> torch.Tensor:
+    def _fused(self, tissue, robot, target, disp, bounds, max_step_px, step) -> torch.Tensor:
         r, horizon, batch, n = disp.shape
         s = tissue.shape[-2] * 2
         m = batch * n
-        first, rest, act_ = self._fused_weights(r)
-        rows = r + 1 + s
-        hidden = ([first.shape[0]] + [w.shape[0] for w in rest[:-1]]) if rest else []
-        shapes = {"state": (horizon + 1, rows, m), "cost": (horizon, batch, n), "sq": (s, m)}
-        for i, h in enumerate(hidden):
-            shapes[f"hidden{i}"] = (h + 1, m)
-        key = (horizon, batch, n, r, s, tuple(hidden), disp.device)
-        bufs = self._buffer(key, shapes, disp.device)
-        views = self._views(bufs, horizon, rows, r, batch, n)
-        state, cost, sq = bufs["state"], bufs["cost"], bufs["sq"]
-        hid = [bufs[f"hidden{i}"] for i in range(len(hidden))]
-        pre = [buf[:-1] for buf in hid]
-        for buf in hid:
-            buf[-1].fill_(1.0)
-        state[:, r].fill_(1.0)
+        w_now, w_t, w_next, b1, rest, act_ = self._fused_weights(r)
+        width = w_t.shape[0]
+        hidden = ([width] + [w.shape[0] for w in rest[:-1]]) if rest else []
+        bufs = self._buffers_for(horizon, batch, n, r, s, width, hidden, disp.device)
+        state, hid, first, sq, cost = (bufs[k] for k in ("state", "hid", "first", "sq", "cost"))
+        pre = bufs["pre"]
+        # The state holds the tissue's error from the target, E = T - target, so the cost is
+        # its plain sum of squares; the target moves into a per-env first-layer bias.
+        goal = target.reshape(batch, s).T  # [S, B]
+        if bufs.get("weights") is not self._weights:
+            first[:, :r].copy_(w_now)
+            first[:, r + batch : r + batch + s].copy_(w_t)
+            first[:, r + batch + s :].copy_(w_next)
+            bufs["weights"] = self._weights
+        torch.addmm(b1[:, None], w_t, goal, out=first[:, r : r + batch])
         state[0, :r].view(r, batch, n).copy_(robot.reshape(batch, r).T[:, :, None])
-        state[0, r + 1 :].view(s, batch, n).copy_(tissue.reshape(batch, s).T[:, :, None])
+        state[0, r + batch :].view(s, batch, n).copy_(
+            (tissue.reshape(batch, s).T - goal)[..., None]
+        )
         first_clamped = horizon
         if bounds is not None:
             lo = bounds[0].reshape(batch, r).T[:, :, None]
@@ -155,37 +183,43 @@ class CandidateRollout:
             # Wrists cannot reach a wall before step ``margin / max_step``: skip the clamp there.
             margin = float(torch.minimum(robot - bounds[0], bounds[1] - robot).min())
             if max_step_px is None:
-                max_step_px = float(disp.abs().max())
+                unit = 1.0 if step is None else float(step.max())
+                max_step_px = float(disp.abs().max()) * unit
             first_clamped = 0 if max_step_px <= 0 else max(0, int(margin // max_step_px))
-        for h, (_, _, _, now, nxt, _) in enumerate(views):
-            torch.add(now, disp[:, h], out=nxt)
+        steps = bufs["steps"]
+        if step is not None and batch > 1:
+            step_b = step.view(1, batch, 1)
+        for h, ((_, _, _, now, nxt), d) in enumerate(zip(steps, disp.unbind(1), strict=True)):
+            if step is None:
+                torch.add(now, d, out=nxt)
+            elif batch == 1:
+                torch.add(now, d, alpha=float(step), out=nxt)
+            else:
+                torch.addcmul(now, d, step_b, out=nxt)
             if h + 1 > first_clamped:
                 torch.maximum(nxt, lo, out=nxt)
                 torch.minimum(nxt, hi, out=nxt)
-        target_rows = target.reshape(batch, s).T[:, :, None]
-        target_b = target.reshape(batch, 1, *target.shape[-2:])
-        sq3 = sq.view(s, batch, n)
         fast_cost = self.cost_fn is total_error
-        for window, t_now, t_next, _, _, cost_h in views:
+        ones = bufs["ones"]
+        for h, (window, e_now, e_next, _, _) in enumerate(steps):
             if rest:
                 torch.mm(first, window, out=pre[0])
                 act_(pre[0])
                 for i, w in enumerate(rest[:-1]):
                     torch.mm(w, hid[i], out=pre[i + 1])
                     act_(pre[i + 1])
-                torch.addmm(t_now, rest[-1], hid[-1], out=t_next)
-            else:
-                torch.addmm(t_now, first, window, out=t_next)
-            if fast_cost:
-                # The same sum of squares as total_error, into pre-allocated memory: calling
-                # it on a strided view costs ~4x more (temporaries of [B, N, P, 2]).
-                torch.sub(t_next.view(s, batch, n), target_rows, out=sq3)
-                sq.square_()
-                torch.sum(sq3, 0, out=cost_h)
-            else:
-                # [S, B*N] -> [B, N, P, 2] view, so any cost function applies unchanged.
-                pts = t_next.view(s // 2, 2, batch, n).permute(2, 3, 0, 1)
-                cost_h.copy_(self.cost_fn(pts, target_b))
+                torch.addmm(e_now, rest[-1], hid[-1], out=e_next)
+            else:  # an affine model
+                torch.addmm(e_now, first, window, out=e_next)
+            if fast_cost:  # total_error: the sum of squares, as a product with ones
+                torch.mul(e_next, e_next, out=sq)
+                torch.mm(ones, sq, out=cost[h].view(1, m))
+        if not fast_cost:
+            # absolute positions as [H, B, N, P, 2], so any cost function applies unchanged
+            shape = (horizon, s, batch, n)
+            pts = state[1:, r + batch :].view(shape) + goal[:, :, None]
+            pts = pts.view(horizon, s // 2, 2, batch, n).permute(0, 3, 4, 1, 2)
+            cost.copy_(self.cost_fn(pts, target.reshape(1, batch, 1, s // 2, 2)))
         return cost
 
     # -- generic path ----------------------------------------------------------------------
@@ -216,6 +250,7 @@ class CandidateRollout:
         displacement: torch.Tensor,
         *,
         max_step_px: float | None = None,
+        step_px: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Predicted cost after each prefix of each candidate.
 
@@ -223,9 +258,12 @@ class CandidateRollout:
             tissue_px: current tissue positions, pixels, ``[B, P, 2]``.
             robot_px: current wrist positions, pixels, ``[B, A, 2]``.
             target_px: desired tissue positions, pixels, ``[B, P, 2]``.
-            displacement: commanded wrist displacements, pixels, ``[2A, H, B, N]``.
-            max_step_px: an upper bound on ``|displacement|`` if the caller knows one (saves a
-                pass over the candidates when deciding where clamping can matter).
+            displacement: commanded wrist displacements, pixels, ``[2A, H, B, N]`` (in steps
+                of ``step_px`` when that is given).
+            max_step_px: an upper bound on ``|displacement|`` in pixels if the caller knows
+                one (saves a pass over the candidates when deciding where clamping can matter).
+            step_px: ``[B]`` pixels per unit of ``displacement`` in each env (saves the caller
+                a pass scaling the candidates); ``None`` means displacements are in pixels.
 
         Returns:
             ``cost[h, b, n]`` after applying steps ``0..h`` of candidate ``n`` in env ``b``,
@@ -237,13 +275,22 @@ class CandidateRollout:
                 f"displacement must be [2A, H, B, N] = [{2 * a}, H, {batch}, N], "
                 f"got {tuple(displacement.shape)}"
             )
-        bounds = workspace_bounds(self.workspace_px, batch, a, displacement.device)
+        bounds = self._workspace_bounds(batch, a, displacement.device)
         with torch.inference_mode():
             if hasattr(self.model, "fused_layers"):
                 return self._fused(
-                    tissue_px, robot_px, target_px, displacement, bounds, max_step_px
+                    tissue_px, robot_px, target_px, displacement, bounds, max_step_px, step_px
                 )
+            if step_px is not None:
+                displacement = displacement * step_px.view(1, 1, batch, 1)
             return self._generic(tissue_px, robot_px, target_px, displacement, bounds)
+
+    def _workspace_bounds(self, batch: int, num_arms: int, device) -> tuple | None:
+        source, key, bounds = self._bounds
+        if source is not self.workspace_px or key != (batch, num_arms, device):
+            bounds = workspace_bounds(self.workspace_px, batch, num_arms, device)
+            self._bounds = (self.workspace_px, (batch, num_arms, device), bounds)
+        return bounds
 
 
 def best_prefix(costs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -255,7 +302,10 @@ def best_prefix(costs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.
     Returns:
         ``(h_index [B], candidate [B], cost [B])``; the prefix length is ``h_index + 1``.
     """
-    per_h, cand = costs.min(dim=2)  # [H, B]
+    # amin, then argmin over the chosen row only: argmin over all of [H, B, N] is a scalar
+    # loop on the CPU, ~10x slower, and this budget has no room for it.
+    per_h = costs.amin(dim=2)  # [H, B]
     h_index = per_h.argmin(dim=0)  # first minimum = shortest prefix
     envs = torch.arange(costs.shape[1], device=costs.device)
-    return h_index, cand[h_index, envs], per_h[h_index, envs]
+    cand = costs[h_index, envs].argmin(dim=1)
+    return h_index, cand, per_h[h_index, envs]
