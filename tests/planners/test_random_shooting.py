@@ -194,3 +194,23 @@ def test_sampled_moves_are_uniform_and_independent():
     for a, b in pairs:
         joint = torch.bincount((a * 5 + b).flatten(), minlength=25) / a.numel()
         assert (joint - 0.04).abs().max() < 0.004, joint  # standard error < 0.0005
+
+
+def test_fast_path_follows_in_place_model_updates(scene):
+    model = TissueDynamics(seed=0)
+    rollout = CandidateRollout(model, workspace_px=scene["workspace"])
+    disp = torch.randint(-5, 6, (4, 3, 1, 200), generator=torch.Generator().manual_seed(0))
+    args = (scene["tissue"][None], scene["robot"][None], scene["tissue"][None] + 5, disp.float())
+
+    def fresh():
+        return CandidateRollout(model, workspace_px=scene["workspace"]).prefix_costs(*args)
+
+    before = rollout.prefix_costs(*args).clone()
+    with torch.no_grad():
+        model.linear_layers()[0].weight.mul_(1.5)  # what an optimiser step does
+    after = rollout.prefix_costs(*args).clone()
+    assert not torch.allclose(before, after)
+    torch.testing.assert_close(after, fresh())
+    model.load_state_dict(TissueDynamics(seed=1).state_dict())
+    model.fit_normalization(torch.randn(100, 16) * 20 + 200, torch.randn(100, 8))
+    torch.testing.assert_close(rollout.prefix_costs(*args).clone(), fresh())

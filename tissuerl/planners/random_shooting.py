@@ -105,7 +105,7 @@ class RandomShooting(ShootingPlanner):
         scale, offset = self._digit_constants()
         wide = self._kept("wide", (words,), torch.float64).copy_(raw)
         floors = self._kept("floors", (_DIGITS + 1, words), torch.float64)
-        torch.addcmul(offset, scale, wide, out=floors).floor_()
+        torch.mul(scale, wide, out=floors).add_(offset).floor_()  # (addcmul: ~2x slower)
         small = self._kept("floors32", (_DIGITS + 1, words)).copy_(floors)  # |F| < 2**24: exact
         moves = self._kept("moves", (_DIGITS, words))
         torch.add(small[1:], small[:-1], alpha=-5.0, out=moves)

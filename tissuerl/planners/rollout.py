@@ -52,10 +52,12 @@ class CandidateRollout:
     - normalisation is folded into the weights (``fused_layers()``);
     - the state is the tissue's *error* from the target, ``E = T - target``, so the cost is a
       plain sum of squares and the target becomes a per-env first-layer bias;
-    - states live in one pre-allocated ``[H + 1, rows, candidates]`` buffer laid out
-      ``[robot, env indicators, error]``, so one window of it, ``[r_h, 1_b, E_h, r_{h+1}]``, is
-      the whole first-layer input (the displacement ``r_{h+1} - r_h`` folded into the weights,
-      the indicator rows carrying each env's bias);
+    - the first-layer input is one kept ``[r_A, env indicators, E, r_B]`` buffer updated in
+      place: the wrists' positions before and after the step take turns in slots A and B
+      (two copies of the first-layer weights, one per order), the displacement
+      ``r_{h+1} - r_h`` is folded into those weights, the indicator rows carry each env's
+      bias, and ``E`` is updated in place by the last layer, so a step writes only what is
+      new and its working set stays in cache;
     - every product writes into kept memory (fresh megabyte tensors cost page faults), and
       views are made once per shape.
 
@@ -121,105 +123,106 @@ class CandidateRollout:
         if bufs is not None:
             return bufs
         self._buffers.clear()  # keep one shape: planners use one (H, B, N) at a time
-        m, rows = batch * n, r + batch + s
-        state = torch.empty(horizon + 1, rows, m, device=device)
-        state[:, r : r + batch].view(horizon + 1, batch, batch, n).zero_()
+        m = batch * n
+        # One first-layer input [slot A, env indicators, E, slot B], updated in place: the
+        # wrists' old and new positions take turns in the two slots, so each step writes
+        # only the new one (and E in place), and everything a step touches stays in cache.
+        window = torch.empty(2 * r + batch + s, m, device=device)
+        window[r : r + batch].view(batch, batch, n).zero_()
         for b in range(batch):  # env indicator rows: 1 on that env's candidates
-            state[:, r + b].view(horizon + 1, batch, n)[:, b].fill_(1.0)
+            window[r + b].view(batch, n)[b].fill_(1.0)
         hid = [torch.empty(h + 1, m, device=device) for h in hidden]
         for buf in hid:
             buf[-1].fill_(1.0)  # the bias row
-        flat = state.view(-1, m)
+        cost = torch.empty(horizon, batch, n, device=device)
+        slots = (window[:r].view(r, batch, n), window[r + batch + s :].view(r, batch, n))
         bufs = {
-            "state": state,
+            "window": window,
+            "error": window[r + batch : r + batch + s],
+            "slots": slots,
             "hid": hid,
             "pre": [buf[:-1] for buf in hid],
-            "first": torch.empty(width, 2 * r + batch + s, device=device),
+            "first": torch.empty(2, width, 2 * r + batch + s, device=device),
+            "firsts": None,  # its two views, made below
             "sq": torch.empty(s, m, device=device),
             "ones": torch.ones(1, s, device=device),
-            "cost": torch.empty(horizon, batch, n, device=device),
+            "cost": cost,
             # Slicing is not free at this budget (hundreds of views per call): make them once.
-            "steps": [
-                (
-                    flat[h * rows : h * rows + rows + r],  # [r_h, indicators, E_h, r_{h+1}]
-                    state[h, r + batch :],  # E_h
-                    state[h + 1, r + batch :],  # E_{h+1}
-                    state[h, :r].view(r, batch, n),  # r_h
-                    state[h + 1, :r].view(r, batch, n),  # r_{h+1}
-                )
-                for h in range(horizon)
-            ],
+            "costs": [cost[h].view(1, m) for h in range(horizon)],
         }
+        bufs["firsts"] = tuple(bufs["first"].unbind(0))
         self._buffers[key] = bufs
         return bufs
 
     def _fused(self, tissue, robot, target, disp, bounds, max_step_px, step) -> torch.Tensor:
         r, horizon, batch, n = disp.shape
         s = tissue.shape[-2] * 2
-        m = batch * n
         w_now, w_t, w_next, b1, rest, act_ = self._fused_weights(r)
         width = w_t.shape[0]
         hidden = ([width] + [w.shape[0] for w in rest[:-1]]) if rest else []
         bufs = self._buffers_for(horizon, batch, n, r, s, width, hidden, disp.device)
-        state, hid, first, sq, cost = (bufs[k] for k in ("state", "hid", "first", "sq", "cost"))
-        pre = bufs["pre"]
-        # The state holds the tissue's error from the target, E = T - target, so the cost is
-        # its plain sum of squares; the target moves into a per-env first-layer bias.
+        window, error, slots, hid, pre = (
+            bufs[k] for k in ("window", "error", "slots", "hid", "pre")
+        )
+        first, firsts, sq, ones = bufs["first"], bufs["firsts"], bufs["sq"], bufs["ones"]
+        # The state is the tissue's error from the target, E = T - target, so the cost is its
+        # plain sum of squares; the target moves into a per-env first-layer bias.
         goal = target.reshape(batch, s).T  # [S, B]
         if bufs.get("weights") is not self._weights:
-            first[:, :r].copy_(w_now)
-            first[:, r + batch : r + batch + s].copy_(w_t)
-            first[:, r + batch + s :].copy_(w_next)
+            # first[0]: r_h in slot A, r_{h+1} in slot B (even steps); first[1]: swapped
+            for k, (a, b) in enumerate(((w_now, w_next), (w_next, w_now))):
+                first[k, :, :r].copy_(a)
+                first[k, :, r + batch : r + batch + s].copy_(w_t)
+                first[k, :, r + batch + s :].copy_(b)
             bufs["weights"] = self._weights
-        torch.addmm(b1[:, None], w_t, goal, out=first[:, r : r + batch])
-        state[0, :r].view(r, batch, n).copy_(robot.reshape(batch, r).T[:, :, None])
-        state[0, r + batch :].view(s, batch, n).copy_(
-            (tissue.reshape(batch, s).T - goal)[..., None]
-        )
+        torch.addmm(b1[:, None], w_t, goal, out=first[0, :, r : r + batch])
+        first[1, :, r : r + batch].copy_(first[0, :, r : r + batch])
+        slots[0].copy_(robot.reshape(batch, r).T[:, :, None])
+        error.view(s, batch, n).copy_((tissue.reshape(batch, s).T - goal)[..., None])
         first_clamped = horizon
         if bounds is not None:
-            lo = bounds[0].reshape(batch, r).T[:, :, None]
-            hi = bounds[1].reshape(batch, r).T[:, :, None]
+            lo, hi = (b.reshape(batch, r).T[:, :, None] for b in bounds)
             # Wrists cannot reach a wall before step ``margin / max_step``: skip the clamp there.
             margin = float(torch.minimum(robot - bounds[0], bounds[1] - robot).min())
             if max_step_px is None:
                 unit = 1.0 if step is None else float(step.max())
                 max_step_px = float(disp.abs().max()) * unit
             first_clamped = 0 if max_step_px <= 0 else max(0, int(margin // max_step_px))
-        steps = bufs["steps"]
-        if step is not None and batch > 1:
-            step_b = step.view(1, batch, 1)
-        for h, ((_, _, _, now, nxt), d) in enumerate(zip(steps, disp.unbind(1), strict=True)):
+        if step is not None:
+            step_b = float(step) if batch == 1 else step.view(1, batch, 1)
+        fast_cost = self.cost_fn is total_error
+        if not fast_cost:
+            target_b = target.reshape(batch, 1, s // 2, 2)
+            goal_b = goal[:, :, None]
+        cost = bufs["cost"]
+        for h, (d, cost_h) in enumerate(zip(disp.unbind(1), bufs["costs"], strict=True)):
+            now, nxt = slots[h % 2], slots[1 - h % 2]
             if step is None:
                 torch.add(now, d, out=nxt)
             elif batch == 1:
-                torch.add(now, d, alpha=float(step), out=nxt)
+                torch.add(now, d, alpha=step_b, out=nxt)
             else:
                 torch.addcmul(now, d, step_b, out=nxt)
             if h + 1 > first_clamped:
                 torch.maximum(nxt, lo, out=nxt)
                 torch.minimum(nxt, hi, out=nxt)
-        fast_cost = self.cost_fn is total_error
-        ones = bufs["ones"]
-        for h, (window, e_now, e_next, _, _) in enumerate(steps):
             if rest:
-                torch.mm(first, window, out=pre[0])
+                torch.mm(firsts[h % 2], window, out=pre[0])
                 act_(pre[0])
                 for i, w in enumerate(rest[:-1]):
                     torch.mm(w, hid[i], out=pre[i + 1])
                     act_(pre[i + 1])
-                torch.addmm(e_now, rest[-1], hid[-1], out=e_next)
-            else:  # an affine model
-                torch.addmm(e_now, first, window, out=e_next)
+                torch.addmm(error, rest[-1], hid[-1], out=error)  # in place: no copy
+            else:  # an affine model: the first layer is the velocity
+                torch.mm(firsts[h % 2], window, out=sq)
+                error.add_(sq)
             if fast_cost:  # total_error: the sum of squares, as a product with ones
-                torch.mul(e_next, e_next, out=sq)
-                torch.mm(ones, sq, out=cost[h].view(1, m))
-        if not fast_cost:
-            # absolute positions as [H, B, N, P, 2], so any cost function applies unchanged
-            shape = (horizon, s, batch, n)
-            pts = state[1:, r + batch :].view(shape) + goal[:, :, None]
-            pts = pts.view(horizon, s // 2, 2, batch, n).permute(0, 3, 4, 1, 2)
-            cost.copy_(self.cost_fn(pts, target.reshape(1, batch, 1, s // 2, 2)))
+                torch.mul(error, error, out=sq)
+                torch.mm(ones, sq, out=cost_h)
+            else:  # absolute positions as [B, N, P, 2], so any cost function applies
+                torch.add(error.view(s, batch, n), goal_b, out=sq.view(s, batch, n))
+                pts = sq.view(s // 2, 2, batch, n).permute(2, 3, 0, 1)
+                cost[h].copy_(self.cost_fn(pts, target_b))
         return cost
 
     # -- generic path ----------------------------------------------------------------------
@@ -306,6 +309,6 @@ def best_prefix(costs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.
     # loop on the CPU, ~10x slower, and this budget has no room for it.
     per_h = costs.amin(dim=2)  # [H, B]
     h_index = per_h.argmin(dim=0)  # first minimum = shortest prefix
+    cand = torch.stack([costs[h, b].argmin() for b, h in enumerate(h_index.tolist())])
     envs = torch.arange(costs.shape[1], device=costs.device)
-    cand = costs[h_index, envs].argmin(dim=1)
     return h_index, cand, per_h[h_index, envs]

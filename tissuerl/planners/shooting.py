@@ -61,6 +61,7 @@ class ShootingPlanner(Planner):
         self.workspace_px = None if workspace_px is None else torch.as_tensor(workspace_px)
         self.cost_fn = cost_fn
         self.seed = seed
+        self._fixed: tuple | None = None
         self._make_runtime()
 
     def _make_runtime(self) -> None:
@@ -85,4 +86,11 @@ class ShootingPlanner(Planner):
 
     def step_sizes(self, tissue_px: torch.Tensor, target_px: torch.Tensor) -> torch.Tensor:
         """Step in pixels for each env from its current error, ``[B]``."""
-        return self.step_schedule(total_error(tissue_px, target_px))
+        schedule = self.step_schedule
+        if schedule.thresholds_px2:
+            return schedule(total_error(tissue_px, target_px))
+        # A fixed step needs no error (this runs every period): keep the tensor.
+        key = (schedule.steps_px[0], tissue_px.shape[0], self.device)
+        if self._fixed is None or self._fixed[0] != key:
+            self._fixed = (key, torch.full(key[1:2], key[0], device=self.device))
+        return self._fixed[1]
