@@ -157,7 +157,7 @@ def test_lfd_mpc_on_the_fake_raven_from_demonstrations_recorded_over_ros(
         demo = Demonstration(video)
         demo.check()
         assert demo.metadata.source == "ros-camera" and demo.metadata.num_frames == 41
-    # of 200, at most a few dropped by the tracker; 200 (MBRLConfig.warmup) start online learning
+    # of 200, at most a few dropped by the tracker
     assert summary["demo_transitions"] >= 190
     assert summary["initial_error_px2"] > 200.0  # a target well away from the start
     assert summary["final_error_px2"] < 50.0, summary

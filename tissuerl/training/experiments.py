@@ -156,7 +156,6 @@ def pretrained_lfd(demos, num_points: int, num_arms: int, config: LfDConfig) -> 
         lr=config.lr,
         batch_size=config.batch_size,
         train_steps_per_action=config.train_steps_per_action,
-        warmup=2,
         normalize=config.normalize,
     )
     learner.pretrain(config.pretrain_steps)

@@ -17,9 +17,10 @@ class Learner:
     """Keeps a world model trained on a :class:`~tissuerl.data.MixedReplayBuffer`.
 
     :meth:`observe` stores the robot's experience and takes ``train_steps_per_action`` Adam
-    steps per transition once ``warmup`` transitions are held (the paper's "choose mini batch
-    and train dynamics model" after every action). Counters and the optimiser are part of
-    :meth:`state_dict`, so a checkpoint resumes the same run.
+    steps per transition (the paper's "choose mini batch and train dynamics model" after every
+    action) once ``warmup`` transitions are held, or straight away once the model has been
+    trained (pretrained on demonstrations, however few). Counters and the optimiser are part
+    of :meth:`state_dict`, so a checkpoint resumes the same run.
 
     Args:
         model: the world model (:class:`~tissuerl.models.TissueDynamics` or an ensemble).
@@ -27,7 +28,7 @@ class Learner:
         lr: Adam learning rate.
         batch_size: minibatch size.
         train_steps_per_action: gradient steps per new transition.
-        warmup: transitions held (both buffers) before training starts.
+        warmup: transitions held (both buffers) before an untrained model starts training.
         refit_every: refit the model's normalisation every this many actions (0: only once).
         normalize: fit input/output normalisation (our addition); ``False`` trains on raw
             pixels as the paper does.
@@ -97,7 +98,7 @@ class Learner:
         n = transitions.batch_size.numel()
         self.buffers.extend(transitions)
         self.actions += n
-        if not train or len(self.buffers) < self.warmup:
+        if not train or (len(self.buffers) < self.warmup and self.train_steps == 0):
             return self.last_loss
         fitted = bool(self.trainer.members[0].input_norm.fitted) or not self.normalize
         if not fitted or (self.refit_every and self.actions - self._last_refit >= self.refit_every):
