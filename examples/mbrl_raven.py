@@ -116,7 +116,7 @@ def load_demos(args, env, learner) -> int:
     if args.demos is not None:
         paths = demo_files(args.demos)
     elif args.backend == "ros":  # recorded on the robot, through its camera topic
-        from tissuerl.hardware.backend import record_ros_demos
+        from tissuerl.hardware.robot_demos import record_ros_demos
 
         paths = record_ros_demos(
             env, args.out / "demos", num_demos=args.num_demos, steps=args.demo_steps,

@@ -4,7 +4,6 @@ import pytest
 import torch
 
 from tissuerl.planners import MOVES, StepSchedule, move_displacements, random_moves
-from tissuerl.planners.moves import decode_joint_moves, encode_joint_moves, joint_move_table
 
 
 def test_paper_schedule():
@@ -33,18 +32,13 @@ def test_schedule_rejects_bad_configs(kwargs):
         StepSchedule(**kwargs)
 
 
-def test_move_order_and_joint_encoding():
+def test_move_order_and_displacements():
     # 0 stop, 1 left (-u), 2 right (+u), 3 up (-v), 4 down (+v)
     torch.testing.assert_close(MOVES, torch.tensor([[0.0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]]))
     moves = torch.tensor([[1, 4], [2, 3]])
     torch.testing.assert_close(
         move_displacements(moves, 5.0), torch.tensor([[[-5.0, 0], [0, 5]], [[5, 0], [0, -5]]])
     )
-    joint = encode_joint_moves(moves)
-    torch.testing.assert_close(decode_joint_moves(joint, 2), moves)
-    table = joint_move_table(2)
-    assert table.shape == (25, 2, 2)
-    torch.testing.assert_close(table[joint], MOVES[moves])
 
 
 def test_random_moves_seeded():

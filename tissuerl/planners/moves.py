@@ -2,8 +2,7 @@
 
 Index order (binding, see ``design.md``): 0 stop, 1 left (-u), 2 right (+u), 3 up (-v),
 4 down (+v). A move is a unit displacement in image space; planners multiply it by a step in
-pixels. With ``A`` arms a *joint move* is one move per arm, encoded as the integer
-``sum_a move_a * NUM_MOVES**a`` in ``[0, NUM_MOVES**A)``.
+pixels.
 """
 
 from __future__ import annotations
@@ -16,9 +15,6 @@ __all__ = [
     "MOVES",
     "move_displacements",
     "random_moves",
-    "joint_move_table",
-    "decode_joint_moves",
-    "encode_joint_moves",
 ]
 
 MOVE_NAMES: tuple[str, ...] = ("stop", "left", "right", "up", "down")
@@ -57,21 +53,3 @@ def random_moves(
         device: where the indices live.
     """
     return torch.randint(0, NUM_MOVES, tuple(shape), generator=generator, device=device)
-
-
-def joint_move_table(num_arms: int, device: torch.device | str | None = None) -> torch.Tensor:
-    """Unit displacements of every joint move, float32 ``[NUM_MOVES**num_arms, num_arms, 2]``."""
-    joint = torch.arange(NUM_MOVES**num_arms, device=device)
-    return MOVES.to(device)[decode_joint_moves(joint, num_arms)]
-
-
-def decode_joint_moves(joint: torch.Tensor, num_arms: int) -> torch.Tensor:
-    """Per-arm move indices ``[..., A]`` (int64) from joint-move integers ``[...]``."""
-    powers = NUM_MOVES ** torch.arange(num_arms, device=joint.device)
-    return torch.div(joint.long().unsqueeze(-1), powers, rounding_mode="floor") % NUM_MOVES
-
-
-def encode_joint_moves(moves: torch.Tensor) -> torch.Tensor:
-    """Joint-move integers ``[...]`` (int64) from per-arm move indices ``[..., A]``."""
-    powers = NUM_MOVES ** torch.arange(moves.shape[-1], device=moves.device)
-    return (moves.long() * powers).sum(-1)
