@@ -90,3 +90,28 @@ def test_ros_image_source_reads_the_fake_camera(start_fake_raven, encoding: str)
         assert time.monotonic() - t0 < 0.5  # a new frame at about 30 Hz
         wrists, _ = markers(time.monotonic(), 2.0)
         np.testing.assert_allclose(wrists, world.home_px)
+
+
+@pytest.mark.ros
+def test_the_camera_topic_records_as_a_demonstration(start_fake_raven, tmp_path) -> None:
+    from tissuerl.demos import Demonstration, record_source
+    from tissuerl.hardware.camera import RosImageSource
+    from tissuerl.vision import FrameSource, default_color_classes
+
+    start_fake_raven()
+    world = FakeWorld()
+    with RosImageSource() as camera:
+        stream = camera.stream(fps=30.0, timeout_s=5.0)
+        assert isinstance(stream, FrameSource) and stream.size == (644, 482)
+        demo = record_source(
+            stream,
+            tmp_path / "cam.mkv",
+            control_period=0.5,
+            classes=default_color_classes(4, 2),
+            max_frames=4,
+        )
+    assert isinstance(demo, Demonstration) and demo.metadata.num_frames == 4
+    assert demo.metadata.source == "RosFrameStream"
+    frames = list(demo.frames())
+    assert len(frames) == 4
+    np.testing.assert_array_equal(frames[0], world.render(world.home_um))  # lossless

@@ -14,7 +14,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Frame", "ImageEncodingError", "MarkerTopicSource", "RosImageSource", "decode_image"]
+__all__ = [
+    "Frame",
+    "ImageEncodingError",
+    "MarkerTopicSource",
+    "RosFrameStream",
+    "RosImageSource",
+    "decode_image",
+]
 
 # encoding -> (channels, channel order to RGB)
 _LAYOUTS = {
@@ -150,6 +157,60 @@ class RosImageSource(_TopicSource):
     def read(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> Frame | None:
         """The newest frame received after ``after_s`` (monotonic s), or None on timeout."""
         return self._wait(after_s, timeout_s)
+
+    def stream(self, fps: float = 30.0, timeout_s: float = 1.0) -> RosFrameStream:
+        """This topic as a :class:`tissuerl.vision.FrameSource` (for ``record_source``)."""
+        return RosFrameStream(self, fps=fps, timeout_s=timeout_s)
+
+
+class RosFrameStream:
+    """A :class:`tissuerl.vision.FrameSource` over a :class:`RosImageSource`: each ``read()``
+    returns the next new image as an RGB array, and ``None`` (the stream's end) when none comes
+    within ``timeout_s``.
+
+    Args:
+        camera: the image topic.
+        fps: the nominal rate to record at (the camera driver's rate).
+        timeout_s: how long ``read()`` waits for a new frame.
+
+    Raises:
+        tissuerl.vision.FrameSourceError: when no first frame arrives within ``timeout_s``.
+
+    Examples:
+        >>> with RosImageSource() as camera:  # doctest: +SKIP
+        ...     demo = record_source(camera.stream(), "cam.mkv", control_period=0.5,
+        ...                          classes=default_color_classes(4, 2), max_frames=60)
+    """
+
+    def __init__(self, camera: RosImageSource, *, fps: float = 30.0, timeout_s: float = 1.0):
+        from tissuerl.vision.sources import FrameSourceError
+
+        self.camera, self.fps, self.timeout_s = camera, float(fps), float(timeout_s)
+        first = camera.read(timeout_s=timeout_s)
+        if first is None:
+            raise FrameSourceError(f"no image on {camera.topic} within {timeout_s:.1f} s")
+        self.size = (first.image.shape[1], first.image.shape[0])
+        self._pending: Frame | None = first
+        self._last_s = first.received_s
+
+    def read(self) -> np.ndarray | None:
+        """The next frame, RGB uint8 ``[H, W, 3]``, or None when the topic went quiet."""
+        frame, self._pending = self._pending, None
+        if frame is None:
+            frame = self.camera.read(self._last_s, self.timeout_s)
+            if frame is None:
+                return None
+        self._last_s = frame.received_s
+        return frame.image
+
+    def close(self) -> None:
+        """Leaves the topic to its owner (the :class:`RosImageSource` is not closed)."""
+
+    def __enter__(self) -> RosFrameStream:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class MarkerTopicSource(_TopicSource):
