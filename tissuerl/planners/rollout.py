@@ -110,8 +110,8 @@ class CandidateRollout:
                 torch.cat([w, b[:, None]], 1).contiguous()
                 for w, b in zip(weights[1:], biases[1:], strict=True)
             ]
-            # first layer on the window [r_h, env indicators, E_h, r_{h+1}]; the indicator
-            # columns (bias b1 + W_t target per env) are written per call
+            # the first layer split by input: r_h (the displacement r_{h+1} - r_h folded in),
+            # tissue, r_{h+1}, bias; _fused lays them out over its window
             self._weights = (w_r - w_a, w_t, w_a, biases[0], rest, ACTIVATIONS[activation][1])
             self._weights_key = key
         return self._weights
@@ -136,21 +136,21 @@ class CandidateRollout:
             buf[-1].fill_(1.0)  # the bias row
         cost = torch.empty(horizon, batch, n, device=device)
         slots = (window[:r].view(r, batch, n), window[r + batch + s :].view(r, batch, n))
+        first = torch.empty(2, width, 2 * r + batch + s, device=device)  # weights, both orders
         bufs = {
             "window": window,
             "error": window[r + batch : r + batch + s],
             "slots": slots,
             "hid": hid,
             "pre": [buf[:-1] for buf in hid],
-            "first": torch.empty(2, width, 2 * r + batch + s, device=device),
-            "firsts": None,  # its two views, made below
+            "first": first,
+            "firsts": first.unbind(0),
             "sq": torch.empty(s, m, device=device),
             "ones": torch.ones(1, s, device=device),
             "cost": cost,
             # Slicing is not free at this budget (hundreds of views per call): make them once.
             "costs": [cost[h].view(1, m) for h in range(horizon)],
         }
-        bufs["firsts"] = tuple(bufs["first"].unbind(0))
         self._buffers[key] = bufs
         return bufs
 
