@@ -11,7 +11,7 @@ from tissuerl.hardware.fake_world import FakeWorld
 
 sensor_msgs = pytest.importorskip("sensor_msgs.msg", reason="needs Debian's python3-sensor-msgs")
 
-from tissuerl.hardware.camera import ImageEncodingError, decode_image  # noqa: E402
+from tissuerl.hardware.camera import ImageEncodingError, decode_image, taken_s  # noqa: E402
 
 
 def image_msg(rgb: np.ndarray, encoding: str, pad: int = 0):
@@ -69,6 +69,30 @@ def test_fake_world_draws_markers_where_it_reports_them() -> None:
     assert np.isnan(world.markers(pos, {"wrist0"})[0]).all()
 
 
+def test_taken_s_moves_a_stamp_onto_the_monotonic_clock() -> None:
+    assert taken_s(100.0, 5.0, 100.02) == pytest.approx(4.98)  # 20 ms old on arrival
+    assert taken_s(0.0, 5.0, 100.02) == 5.0  # unstamped: taken on arrival
+    assert taken_s(100.05, 5.0, 100.02) == 5.0  # a sender clock ahead never dates it later
+
+
+@pytest.mark.ros
+def test_ground_truth_markers_carry_the_time_of_their_image(start_fake_raven) -> None:
+    """The marker topic is stamped like the image it belongs to; both come out on one clock."""
+    from tissuerl.hardware.camera import MarkerTopicSource, RosImageSource
+
+    start_fake_raven("--camera-rate", "2")  # exposures 0.5 s apart: the pairs below are one each
+    with RosImageSource() as camera, MarkerTopicSource() as markers:
+        for _ in range(3):
+            frame = camera.read(time.monotonic(), timeout_s=3.0)
+            assert frame is not None
+            time.sleep(0.05)  # its markers are published with it
+            wrists, taken = markers(-np.inf, 1.0)
+            assert wrists is not None
+            # the same exposure: arrival times would differ by the image's publishing time
+            assert abs(taken - frame.captured_s) < 2e-3, (taken, frame.captured_s)
+            assert frame.captured_s < frame.received_s
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "mono8"])
 def test_ros_image_source_reads_the_fake_camera(start_fake_raven, encoding: str) -> None:
@@ -85,7 +109,7 @@ def test_ros_image_source_reads_the_fake_camera(start_fake_raven, encoding: str)
         assert 0.0 <= frame.received_s - frame.captured_s < 0.5  # stamped when it was taken
         np.testing.assert_array_equal(frame.image, expected)
         t0 = time.monotonic()
-        later = camera.read(after_s=frame.received_s, timeout_s=2.0)
+        later = camera.read(after_s=frame.captured_s, timeout_s=2.0)
         assert later is not None and later.seq > frame.seq
         assert time.monotonic() - t0 < 0.5  # a new frame at about 30 Hz
         wrists, _ = markers(time.monotonic(), 2.0)

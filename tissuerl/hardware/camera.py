@@ -21,6 +21,7 @@ __all__ = [
     "RosFrameStream",
     "RosImageSource",
     "decode_image",
+    "taken_s",
 ]
 
 # encoding -> (channels, channel order to RGB)
@@ -86,8 +87,32 @@ def decode_image(msg: Any) -> np.ndarray:
     return np.ascontiguousarray(rows[:, :, order])
 
 
+def taken_s(stamp_s: float, received_s: float, received_ros_s: float) -> float:
+    """When a stamped message was taken, on this machine's ``time.monotonic()`` clock, seconds.
+
+    Args:
+        stamp_s: the message's header stamp, ROS time, seconds; 0 for an unstamped message,
+            which counts as taken on arrival.
+        received_s: ``time.monotonic()`` at arrival.
+        received_ros_s: ROS time at arrival, read together with ``received_s``.
+
+    Returns:
+        ``received_s`` less the message's age at arrival (never negative).
+
+    Examples:
+        >>> taken_s(100.0, 5.0, 100.02)  # 20 ms old on arrival
+        4.98
+    """
+    age_s = max(received_ros_s - stamp_s, 0.0) if stamp_s > 0 else 0.0
+    return received_s - age_s
+
+
 class _TopicSource:
-    """Latest-message holder with a blocking wait for one newer than a given time."""
+    """Latest-message holder with a blocking wait for one taken after a given time.
+
+    "Taken" is the message's stamp on the monotonic clock (see :func:`taken_s`), so a caller
+    that passes back the time of the message it has gets the next one, however late each arrives.
+    """
 
     def __init__(self, topic: str, data_class: Any) -> None:
         import rospy
@@ -100,15 +125,21 @@ class _TopicSource:
         self._latest: Any = None
         self._sub = rospy.Subscriber(topic, data_class, self._on_msg, queue_size=1, buff_size=2**24)
 
-    def _convert(self, msg: Any, received_s: float, seq: int) -> Any:
+    def _convert(
+        self, msg: Any, received_s: float, received_ros_s: float, seq: int
+    ) -> tuple[Any, float]:
+        """The item to hold for ``msg`` and when it was taken (monotonic s)."""
         raise NotImplementedError
 
     def _on_msg(self, msg: Any) -> None:
-        now = time.monotonic()
+        import rospy
+
+        # both clocks at arrival, before any decoding, so that a stamp's age is its age on arrival
+        now, now_ros = time.monotonic(), rospy.Time.now().to_sec()
         seq = 1 if self._latest is None else self._latest[1] + 1
-        item = self._convert(msg, now, seq)
+        item, taken = self._convert(msg, now, now_ros, seq)
         with self._cond:
-            self._latest = (item, seq, now)
+            self._latest = (item, seq, taken)
             self._cond.notify_all()
 
     def _wait(self, after_s: float, timeout_s: float) -> Any:
@@ -147,15 +178,17 @@ class RosImageSource(_TopicSource):
 
         super().__init__(topic, Image)
 
-    def _convert(self, msg: Any, received_s: float, seq: int) -> Frame:
-        import rospy
-
-        stamp_s = msg.header.stamp.to_sec()  # an unstamped image (0) counts as taken on arrival
-        age_s = max(rospy.Time.now().to_sec() - stamp_s, 0.0) if stamp_s > 0 else 0.0
-        return Frame(decode_image(msg), stamp_s, received_s, seq, received_s - age_s)
+    def _convert(
+        self, msg: Any, received_s: float, received_ros_s: float, seq: int
+    ) -> tuple[Frame, float]:
+        stamp_s = msg.header.stamp.to_sec()
+        captured_s = taken_s(stamp_s, received_s, received_ros_s)
+        return Frame(decode_image(msg), stamp_s, received_s, seq, captured_s), captured_s
 
     def read(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> Frame | None:
-        """The newest frame received after ``after_s`` (monotonic s), or None on timeout."""
+        """The newest frame taken after ``after_s`` (its ``captured_s``, monotonic s), or None
+        on timeout. Pass the ``captured_s`` of the frame you have to get the next one, or
+        ``time.monotonic()`` for one that shows the scene as it is from now on."""
         return self._wait(after_s, timeout_s)
 
     def stream(self, fps: float = 30.0, timeout_s: float = 1.0) -> RosFrameStream:
@@ -191,7 +224,7 @@ class RosFrameStream:
             raise FrameSourceError(f"no image on {camera.topic} within {timeout_s:.1f} s")
         self.size = (first.image.shape[1], first.image.shape[0])
         self._pending: Frame | None = first
-        self._last_s = first.received_s
+        self._last_s = first.captured_s
 
     def read(self) -> np.ndarray | None:
         """The next frame, RGB uint8 ``[H, W, 3]``, or None when the topic went quiet."""
@@ -200,7 +233,7 @@ class RosFrameStream:
             frame = self.camera.read(self._last_s, self.timeout_s)
             if frame is None:
                 return None
-        self._last_s = frame.received_s
+        self._last_s = frame.captured_s
         return frame.image
 
     def close(self) -> None:
@@ -217,25 +250,30 @@ class MarkerTopicSource(_TopicSource):
     """Ground-truth wrist pixels from the fake Raven's marker topic (a perfect tracker).
 
     Args:
-        topic: ``std_msgs/Float32MultiArray`` topic with wrists then tissue points, ``(u, v)``
-            each, NaN where occluded.
-        num_arms: number of wrists ``A`` at the front of the array.
+        topic: ``geometry_msgs/PolygonStamped`` topic with wrists then tissue points as points
+            ``(u, v, 0)``, NaN where occluded, stamped with the exposure of their image.
+        num_arms: number of wrists ``A`` at the front of the list.
 
     The instance is a :data:`~tissuerl.hardware.servo.WristMeasure`: call it with
-    ``(after_s, timeout_s)``.
+    ``(after_s, timeout_s)``; the time it returns is when the markers were taken (the stamp on
+    the monotonic clock, as :attr:`Frame.captured_s`), not when they arrived.
     """
 
     def __init__(self, topic: str = "/fake_raven/markers", num_arms: int = 2) -> None:
-        from std_msgs.msg import Float32MultiArray
+        from geometry_msgs.msg import PolygonStamped
 
         self.num_arms = num_arms
-        super().__init__(topic, Float32MultiArray)
+        super().__init__(topic, PolygonStamped)
 
-    def _convert(self, msg: Any, received_s: float, seq: int) -> tuple[np.ndarray, float]:
-        return np.asarray(msg.data, dtype=np.float32).reshape(-1, 2), received_s
+    def _convert(
+        self, msg: Any, received_s: float, received_ros_s: float, seq: int
+    ) -> tuple[tuple[np.ndarray, float], float]:
+        uv = np.array([(p.x, p.y) for p in msg.polygon.points], dtype=np.float32).reshape(-1, 2)
+        taken = taken_s(msg.header.stamp.to_sec(), received_s, received_ros_s)
+        return (uv, taken), taken
 
     def markers(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> np.ndarray | None:
-        """All markers ``[A + P, 2]`` pixels from the first message after ``after_s``, or None."""
+        """All markers ``[A + P, 2]`` pixels, the newest taken after ``after_s``, or None."""
         item = self._wait(after_s, timeout_s)
         return None if item is None else item[0]
 
@@ -243,6 +281,6 @@ class MarkerTopicSource(_TopicSource):
         item = self._wait(after_s, timeout_s)
         if item is None:
             return None, time.monotonic()
-        markers, received_s = item
+        markers, captured_s = item
         wrists = markers[: self.num_arms].astype(np.float64)
-        return (None if not np.all(np.isfinite(wrists)) else wrists), received_s
+        return (None if not np.all(np.isfinite(wrists)) else wrists), captured_s

@@ -5,7 +5,8 @@ Run it as ``python -m tissuerl.hardware.fake_raven`` (see ``--help``). It publis
 arrive within one loop pass only the last is used; translations truncated to whole microns; applied
 only in PEDAL_DN; pedal up after the heartbeat timeout), moves the wrists of a
 :class:`~tissuerl.hardware.fake_world.FakeWorld` and publishes its camera image at 30 Hz, with the
-ground-truth marker pixels on a second topic (for tests and dry runs without a tracker).
+ground-truth marker pixels on a second topic (``geometry_msgs/PolygonStamped``, stamped like the
+image; for tests and dry runs without a tracker).
 With ``--world sim`` the arms drive the grippers of the simulated tissue (``tissuerl.envs``)
 instead of the kinematic toy, and the camera shows the simulated state.
 
@@ -61,8 +62,9 @@ class FakeRaven:
 
     def __init__(self, args: argparse.Namespace) -> None:
         import rospy
+        from geometry_msgs.msg import Point32, PolygonStamped
         from sensor_msgs.msg import Image
-        from std_msgs.msg import Float32MultiArray, String
+        from std_msgs.msg import String
 
         self.args = args
         self.world = make_world(args.world, args.render)
@@ -84,12 +86,12 @@ class FakeRaven:
         self.logfile: TextIO | None = open(args.log, "a", buffering=1) if args.log else None  # noqa: SIM115
         self.state_pub = rospy.Publisher("/ravenstate", self.msgs.state, queue_size=1)
         self.image_pub = rospy.Publisher(args.image_topic, Image, queue_size=1)
-        self.marker_pub = rospy.Publisher(args.marker_topic, Float32MultiArray, queue_size=1)
+        self.marker_pub = rospy.Publisher(args.marker_topic, PolygonStamped, queue_size=1)
         # rospy's own queue would drop silently; take every message and apply the robot's
         # queue-1 rule in step(), where each dropped message is logged
         rospy.Subscriber("/raven_automove", self.msgs.automove, self._on_automove, queue_size=1000)
         rospy.Subscriber("/fake_raven/fault", String, self._on_fault, queue_size=10)
-        self._Image, self._Markers = Image, Float32MultiArray
+        self._Image, self._Markers, self._Point = Image, PolygonStamped, Point32
         self._log({"event": "start", "runlevel": self.runlevel.name, "version": args.state_version})
 
     # ----------------------------------------------------------------------------- callbacks
@@ -203,7 +205,10 @@ class FakeRaven:
         msg.encoding, msg.is_bigendian = enc, 0
         msg.step = img.shape[1] * (3 if img.ndim == 3 else 1)
         msg.data = np.ascontiguousarray(img).tobytes()
-        markers = self._Markers(data=self.world.markers(pos, occluded).ravel().tolist())
+        markers = self._Markers()
+        markers.header.stamp, markers.header.frame_id = stamp, "camera"
+        uv = self.world.markers(pos, occluded).astype(float)
+        markers.polygon.points = [self._Point(x=u, y=v, z=0.0) for u, v in uv]
         return msg, markers
 
     def _camera_loop(self) -> None:

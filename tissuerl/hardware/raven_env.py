@@ -66,11 +66,15 @@ class TrackedCamera:
         self.frame: Any = None
 
     def update(self, after_s: float, timeout_s: float) -> bool:
-        """Track the first frame after ``after_s``; False if none came or tracking is lost."""
+        """Track the newest frame taken after ``after_s``; False if none came or tracking is lost.
+
+        A frame already tracked is not tracked again (the filters would count it twice).
+        """
         frame = self.camera.read(after_s, timeout_s)
         if frame is None:
             return False
-        self.frame, self.result = frame, self.tracker.track(frame.image)
+        if self.frame is None or frame.seq != self.frame.seq:
+            self.frame, self.result = frame, self.tracker.track(frame.image)
         return bool(self.result.tracking_ok)
 
     def __call__(self, after_s: float, timeout_s: float) -> tuple[np.ndarray | None, float]:
@@ -92,7 +96,7 @@ class RavenEnv(EnvBase):
     The robot counterpart of :class:`tissuerl.envs.TissueEnv`. Each step servoes the wrists
     (:class:`~tissuerl.hardware.servo.VisualServo` over a connected
     :class:`~tissuerl.hardware.robot.RavenLink`) to their desired image positions within one
-    control period, then observes the markers in the next camera frame.
+    control period, then observes the markers in the first camera frame taken after the move.
 
     ## Action Space
     ``action`` ``[A, 2]`` float32 pixels, ``Bounded`` to ``+-max_step_px``: desired image

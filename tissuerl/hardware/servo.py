@@ -21,9 +21,10 @@ import numpy as np
 
 __all__ = ["ImageJacobian", "ServoConfig", "ServoResult", "VisualServo", "WristMeasure"]
 
-#: ``measure(after_s, timeout_s) -> (wrist_px [A, 2] or None, measured_s)``: the first wrist
+#: ``measure(after_s, timeout_s) -> (wrist_px [A, 2] or None, measured_s)``: the newest wrist
 #: measurement taken after ``after_s`` (``time.monotonic()`` seconds), or None when tracking
-#: is lost.
+#: is lost; ``measured_s`` is when it was taken (a camera's exposure, not the image's arrival),
+#: so passing it back as ``after_s`` waits for the next measurement.
 WristMeasure = Callable[[float, float], tuple[np.ndarray | None, float]]
 
 
@@ -294,12 +295,12 @@ class VisualServo:
         desired = np.asarray(desired_px, dtype=np.float64)
         self.link.start_period()
         deadline = time.monotonic() + period_s
-        frames, after = 0, time.monotonic()
+        frames, after = 0, self._measured_s  # the newest frame is as good as one from now
         wrist = np.full((self.num_arms, 2), np.nan)
         reason = None
         while time.monotonic() < deadline:
             px, measured_s = self._observe_at(after)
-            after = time.monotonic()
+            after = measured_s  # the next frame, however late it arrives
             if px is None:
                 self.link.command(np.zeros((self.num_arms, 3)))
                 wrist, reason = np.full((self.num_arms, 2), np.nan), "tracking lost"
