@@ -63,6 +63,15 @@ def test_fake_world_draws_markers_where_it_reports_them() -> None:
     markers = world.markers(pos)
     for (u, v), colour in zip(markers, [(0, 0, 255)] * 2 + [(0, 255, 0)] * 4, strict=True):
         np.testing.assert_array_equal(img[round(v), round(u)], colour)
+    # drawn at sub-pixel positions: the tracker's centroids are the reported pixels (0.53 px
+    # off when the discs were drawn at whole pixels; 0.09 px at most over 40 random poses)
+    from tissuerl.vision import MarkerTracker
+
+    tracker = MarkerTracker()
+    tracker.reset(expected={"robot": markers[:2], "tissue": markers[2:]})
+    found = tracker.track(img).measured
+    np.testing.assert_allclose(found["robot"], markers[:2], atol=0.15)
+    np.testing.assert_allclose(found["tissue"], markers[2:], atol=0.15)
     hidden = world.render(pos, occluded={"wrist0"})
     u, v = np.round(markers[0]).astype(int)
     assert not np.array_equal(hidden[v, u], [0, 0, 255])

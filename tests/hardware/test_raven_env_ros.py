@@ -82,8 +82,9 @@ def test_rollout_moves_the_tissue_and_observes_it_correctly(raven_env) -> None:
     seen = truth.markers(time.monotonic(), 2.0)
     env.camera.update(time.monotonic(), 2.0)
     last = env.camera.result.measured  # raw centroids of a frame of the wrists at rest
-    np.testing.assert_allclose(last["tissue"], seen[2:], atol=0.5)
-    np.testing.assert_allclose(last["robot"], seen[:2], atol=0.5)
+    # the fake draws sub-pixel discs: centroids within 0.09 px of the truth (test_camera)
+    np.testing.assert_allclose(last["tissue"], seen[2:], atol=0.25)
+    np.testing.assert_allclose(last["robot"], seen[:2], atol=0.25)
     error = td["next", "error_px2"][-1]
     expected = ((td["next", "tissue_px"][-1] - td["target_px"][0]) ** 2).sum()
     assert float(error) == pytest.approx(float(expected), rel=1e-5)

@@ -4,7 +4,8 @@ A kinematic stand-in for the simulated tissue: each wrist's image position is a 
 of its arm's position (each arm in its own base frame, so the two maps differ, as on the robot),
 and each tissue point moves as a fixed linear blend of the wrist displacements (a reachable,
 learnable toy of the tissue). The image is drawn like the simulator's: dark grey background,
-pink tissue, green tissue-point discs, blue wrist discs on grey grippers.
+pink tissue, green tissue-point discs, blue wrist discs on grey grippers; the discs are drawn at
+sub-pixel positions, so a tracker's centroids match :meth:`FakeWorld.markers`.
 """
 
 from __future__ import annotations
@@ -120,8 +121,18 @@ class FakeWorld:
             c = (round(u), round(v))
             cv2.rectangle(img, (c[0] - 12, c[1] - 4), (c[0] + 12, c[1] + 40), (140, 140, 140), -1)
             if names[a] not in occluded:
-                cv2.circle(img, c, 7, (0, 0, 255), -1, lineType=cv2.LINE_AA)
+                _disc(img, (u, v), 7, (0, 0, 255))
         for p, (u, v) in enumerate(tissue):
             if names[self.num_arms + p] not in occluded:
-                cv2.circle(img, (round(u), round(v)), 6, (0, 255, 0), -1, lineType=cv2.LINE_AA)
+                _disc(img, (u, v), 6, (0, 255, 0))
         return img
+
+
+_SHIFT = 4  # OpenCV's fixed-point drawing: coordinates in 1/16 px
+
+
+def _disc(img: np.ndarray, center: tuple[float, float], radius: int, color: tuple) -> None:
+    """An anti-aliased filled disc at a sub-pixel ``center``, so a marker's centroid is its
+    position, not the nearest whole pixel."""
+    c = (round(center[0] * 2**_SHIFT), round(center[1] * 2**_SHIFT))
+    cv2.circle(img, c, radius * 2**_SHIFT, color, -1, lineType=cv2.LINE_AA, shift=_SHIFT)
