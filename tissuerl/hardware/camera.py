@@ -120,6 +120,7 @@ class _TopicSource:
         from tissuerl.hardware.robot import ensure_node
 
         ensure_node()
+        self._ros_now = rospy.Time.now
         self.topic = topic
         self._cond = threading.Condition()
         self._latest: Any = None
@@ -132,10 +133,8 @@ class _TopicSource:
         raise NotImplementedError
 
     def _on_msg(self, msg: Any) -> None:
-        import rospy
-
         # both clocks at arrival, before any decoding, so that a stamp's age is its age on arrival
-        now, now_ros = time.monotonic(), rospy.Time.now().to_sec()
+        now, now_ros = time.monotonic(), self._ros_now().to_sec()
         seq = 1 if self._latest is None else self._latest[1] + 1
         item, taken = self._convert(msg, now, now_ros, seq)
         with self._cond:
@@ -186,9 +185,11 @@ class RosImageSource(_TopicSource):
         return Frame(decode_image(msg), stamp_s, received_s, seq, captured_s), captured_s
 
     def read(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> Frame | None:
-        """The newest frame taken after ``after_s`` (its ``captured_s``, monotonic s), or None
-        on timeout. Pass the ``captured_s`` of the frame you have to get the next one, or
-        ``time.monotonic()`` for one that shows the scene as it is from now on."""
+        """The newest frame taken after ``after_s`` (monotonic s), or None on timeout.
+
+        "Taken" is the frame's ``captured_s``: pass that of the frame you have to get the next
+        one, or ``time.monotonic()`` for one that shows the scene from now on.
+        """
         return self._wait(after_s, timeout_s)
 
     def stream(self, fps: float = 30.0, timeout_s: float = 1.0) -> RosFrameStream:
