@@ -33,10 +33,12 @@ def time_steps(env: TissueEnv, steps: int, seed: int = 0) -> list[float]:
     return times
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--steps", type=int, default=60)
-    args = parser.parse_args()
+    parser.add_argument(
+        "--steps", type=int, default=60, help="steps timed per env (batches: half, at least 1)"
+    )
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     period = TissueEnv().config.control_period
 
@@ -52,8 +54,9 @@ def main() -> None:
 
     serial = TissueEnv(seed=0, batch_size=[8], num_threads=1)
     batched = TissueEnv(seed=0, batch_size=[8], num_threads=2)
-    t_serial = statistics.median(time_steps(serial, args.steps // 2)) / 8
-    t_batched = statistics.median(time_steps(batched, args.steps // 2)) / 8
+    half = max(args.steps // 2, 1)
+    t_serial = statistics.median(time_steps(serial, half)) / 8
+    t_batched = statistics.median(time_steps(batched, half)) / 8
     print(f"batch of 8, one by one : {t_serial * 1e3:6.1f} ms per env-step")
     print(f"batch of 8, 2 threads  : {t_batched * 1e3:6.1f} ms per env-step")
     print(f"batched speed-up       : {t_serial / t_batched:6.2f}x")

@@ -70,12 +70,12 @@ def _median_ms(fn, items, repeats: int) -> tuple[float, float]:
     return float(np.median(wall)) * 1e3, float(np.median(cpu)) * 1e3
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=100, help="synthetic frames")
     parser.add_argument("--env", type=int, default=0, help="use N TissueEnv frames instead")
     parser.add_argument("--repeats", type=int, default=5)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     cv2.setNumThreads(1)  # one core, as the target says
 
     frames = env_frames(args.env) if args.env else synthetic_frames(args.frames)
