@@ -5,6 +5,8 @@ trained model's MPC (N = 5,000, H = 5) for ``--actions`` actions on ``--targets`
 targets with each step rule, without stopping at 50 px² so the steady state shows. Writes
 ``fig7_step_size.png`` and ``fig7_step_size.csv`` (mean and per-target errors per action) into
 ``--out``, and keeps the trained snapshots in ``--cache`` for ``fig8_lfd_vs_rl.py``.
+``--budget``, ``--candidates`` and ``--horizon`` default to the paper's settings
+(``MBRLConfig``, ``SIM_MPC``); smaller values make a quick smoke run.
 
     python examples/fig7_step_size.py --out docs/images
 """
@@ -25,13 +27,27 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 STEPS = {"step 5": 5.0, "step 2": 2.0, "variable": "variable"}
 
 
-def trained_snapshots(cache: Path, *, seed: int, explore_envs: int, budget: int, progress: bool):
-    """RL snapshots at fractions of the budget: from ``cache`` or by exploring now."""
+def trained_snapshots(
+    cache: Path,
+    *,
+    seed: int,
+    explore_envs: int,
+    budget: int,
+    progress: bool,
+    mpc: dict | None = None,
+):
+    """RL snapshots at fractions of the budget: from ``cache`` or by exploring now.
+
+    Args:
+        mpc: the exploring planner's ``num_candidates`` and ``horizon`` (default: ``SIM_MPC``).
+    """
+    from tissuerl.training.experiments import FRACTIONS, SIM_MPC
+
+    mpc = dict(SIM_MPC if mpc is None else mpc)
     if cache.exists():
         blob = torch.load(cache)
-        from tissuerl.training.experiments import FRACTIONS
-
-        if (blob["seed"], blob["budget"], tuple(blob["snapshots"])) == (seed, budget, FRACTIONS):
+        key = (blob["seed"], blob["budget"], tuple(blob["snapshots"]), blob.get("mpc", SIM_MPC))
+        if key == (seed, budget, FRACTIONS, mpc):  # caches made before "mpc" was kept: SIM_MPC
             return blob
     from tissuerl.envs import TissueEnv
     from tissuerl.training import MBRLConfig
@@ -40,11 +56,12 @@ def trained_snapshots(cache: Path, *, seed: int, explore_envs: int, budget: int,
     t0 = time.perf_counter()
     env = TissueEnv(batch_size=[explore_envs] if explore_envs > 1 else [], seed=seed)
     config = MBRLConfig(exploration_actions=budget, seed=seed)
-    learner, snaps = explore_with_snapshots(env, config, progress=progress)
+    learner, snaps = explore_with_snapshots(env, config, mpc=mpc, progress=progress)
     env.close()
     blob = {
         "seed": seed,
         "budget": budget,
+        "mpc": mpc,
         "snapshots": snaps,
         "explore_s": time.perf_counter() - t0,
         "explore_envs": explore_envs,
@@ -55,16 +72,42 @@ def trained_snapshots(cache: Path, *, seed: int, explore_envs: int, budget: int,
     return blob
 
 
+def add_mpc_options(p: argparse.ArgumentParser) -> None:
+    """``--candidates`` and ``--horizon`` of the simulation MPC (default: ``SIM_MPC``)."""
+    from tissuerl.training.experiments import SIM_MPC
+
+    p.add_argument(
+        "--candidates",
+        type=int,
+        default=SIM_MPC["num_candidates"],
+        help="MPC candidates N, exploring and evaluating (default: %(default)s)",
+    )
+    p.add_argument(
+        "--horizon",
+        type=int,
+        default=SIM_MPC["horizon"],
+        help="MPC horizon H, exploring and evaluating (default: %(default)s)",
+    )
+
+
 def main(argv: list[str] | None = None) -> dict:
+    from tissuerl.training import MBRLConfig
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("runs/paper"))
     p.add_argument("--cache", type=Path, default=None, help="RL snapshots (default --out)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--budget", type=int, default=5000)
+    p.add_argument(
+        "--budget",
+        type=int,
+        default=MBRLConfig.exploration_actions,
+        help="exploration actions (default: %(default)s)",
+    )
     p.add_argument("--explore-envs", type=int, default=5)
     p.add_argument("--targets", type=int, default=5)
     p.add_argument("--target-seed", type=int, default=2000)
     p.add_argument("--actions", type=int, default=150)
+    add_mpc_options(p)
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -73,10 +116,11 @@ def main(argv: list[str] | None = None) -> dict:
     from tissuerl.training.builders import parse_step
     from tissuerl.training.experiments import evaluate, reachable_targets, step_metrics
 
+    mpc = {"num_candidates": args.candidates, "horizon": args.horizon}
     cache = args.cache or args.out / "rl_snapshots.pt"
     blob = trained_snapshots(
         cache, seed=args.seed, explore_envs=args.explore_envs, budget=args.budget,
-        progress=not args.no_progress,
+        progress=not args.no_progress, mpc=mpc,
     )  # fmt: skip
     env = TissueEnv(batch_size=[args.targets], seed=args.seed)
     targets = reachable_targets(env, range(args.target_seed, args.target_seed + args.targets))
@@ -84,7 +128,7 @@ def main(argv: list[str] | None = None) -> dict:
     for label, step in STEPS.items():
         res = evaluate(
             env, blob["snapshots"][1.0], targets, step_px=parse_step(step),
-            max_actions=args.actions, stop_on_success=False, seed=args.seed,
+            max_actions=args.actions, stop_on_success=False, mpc=mpc, seed=args.seed,
         )  # fmt: skip
         curves[label] = res.errors  # [T + 1, K]
         metrics[label] = step_metrics(res.errors)

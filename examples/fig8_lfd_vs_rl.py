@@ -7,6 +7,8 @@ dynamics at each stage"; LfD learns online, its Algorithm 2) with the paper's si
 demonstrations', for at most ``--actions`` actions, stopping below 50 px². Writes
 ``fig8_lfd_vs_rl.png``, ``fig8_lfd_vs_rl.csv`` (median error per action) and
 ``fig8_lfd_vs_rl.json`` (successes and actions per controller) into ``--out``.
+``--budget``, ``--pretrain-steps``, ``--candidates`` and ``--horizon`` default to the paper's
+settings (``MBRLConfig``, ``LfDConfig``, ``SIM_MPC``); smaller values make a quick smoke run.
 
     python examples/fig8_lfd_vs_rl.py --out docs/images
 """
@@ -66,24 +68,38 @@ def demo_transitions(out: Path, demos: Path | None, seed: int, num_demos: int):
 
 
 def main(argv: list[str] | None = None) -> dict:
+    from fig7_step_size import add_mpc_options, trained_snapshots
+
+    from tissuerl.training import LfDConfig, MBRLConfig
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("runs/paper"))
     p.add_argument("--cache", type=Path, default=None)
     p.add_argument("--demos", type=Path, default=None, help="demonstrations (default: scripted)")
     p.add_argument("--num-demos", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--budget", type=int, default=5000)
+    p.add_argument(
+        "--budget",
+        type=int,
+        default=MBRLConfig.exploration_actions,
+        help="RL exploration actions (default: %(default)s)",
+    )
     p.add_argument("--explore-envs", type=int, default=5)
     p.add_argument("--targets", type=int, default=10)
     p.add_argument("--target-seed", type=int, default=100)
     p.add_argument("--actions", type=int, default=150)
+    p.add_argument(
+        "--pretrain-steps",
+        type=int,
+        default=LfDConfig.pretrain_steps,
+        help="LfD pretraining steps on the demonstrations (default: %(default)s)",
+    )
+    add_mpc_options(p)
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
-    from fig7_step_size import trained_snapshots
-
     from tissuerl.envs import TissueEnv
-    from tissuerl.training import LfDConfig, plot_error_curves
+    from tissuerl.training import plot_error_curves
     from tissuerl.training.experiments import (
         evaluate,
         evaluate_lfd,
@@ -92,31 +108,32 @@ def main(argv: list[str] | None = None) -> dict:
     )
 
     t0 = time.perf_counter()
+    mpc = {"num_candidates": args.candidates, "horizon": args.horizon}
     blob = trained_snapshots(
         args.cache or args.out / "rl_snapshots.pt", seed=args.seed,
         explore_envs=args.explore_envs, budget=args.budget, progress=not args.no_progress,
+        mpc=mpc,
     )  # fmt: skip
-    demos, demo_summary, _ = demo_transitions(args.out, args.demos, args.seed, args.num_demos)
+    demos, demo_summary, paths = demo_transitions(args.out, args.demos, args.seed, args.num_demos)
     env = TissueEnv(seed=args.seed)
     seeds = range(args.target_seed, args.target_seed + args.targets)
     targets = reachable_targets(env, seeds)
-    config = LfDConfig(seed=args.seed)
+    config = LfDConfig(seed=args.seed, pretrain_steps=args.pretrain_steps)
     t_lfd = time.perf_counter()
     learner = pretrained_lfd(demos, env.num_points, env.num_arms, config)
-    lfd = evaluate_lfd(env, learner, targets, config, max_actions=args.actions)
+    lfd = evaluate_lfd(env, learner, targets, config, max_actions=args.actions, mpc=mpc)
     lfd_s = time.perf_counter() - t_lfd
     env.close()
-    curves = {"LfD (3 demos)": padded([r.errors for r in lfd], args.actions)}
+    lfd_label = f"LfD ({len(paths)} demos)"
+    curves = {lfd_label: padded([r.errors for r in lfd], args.actions)}
     results = {
-        "LfD (3 demos)": outcome(
-            torch.cat([r.success_action.reshape(1) for r in lfd]), args.actions
-        )
+        lfd_label: outcome(torch.cat([r.success_action.reshape(1) for r in lfd]), args.actions)
         | {"wall_s": lfd_s}  # fmt: skip
     }
     benv = TissueEnv(batch_size=[args.targets], seed=args.seed)
     for frac in sorted(blob["snapshots"]):
         label = f"RL {round(frac * 100)} %"
-        res = evaluate(benv, blob["snapshots"][frac], targets, max_actions=args.actions)
+        res = evaluate(benv, blob["snapshots"][frac], targets, max_actions=args.actions, mpc=mpc)
         curves[label] = padded(list(res.errors.T), args.actions)
         results[label] = outcome(res.success_action, args.actions)
     benv.close()
