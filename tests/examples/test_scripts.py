@@ -1,0 +1,136 @@
+"""Every script in ``examples/`` and ``benchmarks/`` as a user runs it: a subprocess with a tiny
+budget (``mbrl_raven.py`` has its own file). A test checks what the script leaves behind (the
+files it writes parse; the benchmark prints its figures as positive numbers), never a timing."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from tissuerl.training.experiments import FRACTIONS
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY_MPC = ["--candidates", "100", "--horizon", "2", "--no-progress"]
+NUMBER = r"([-+0-9.eE]+|nan|inf)"
+
+
+def run(script: str, args: list[str], cwd: Path, timeout: float = 300) -> str:
+    """Runs ``script`` from the repository root; returns its stdout, failing on a non-zero exit."""
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=cwd,
+    )
+    assert proc.returncode == 0, f"{script} exited {proc.returncode}:\n{proc.stderr[-3000:]}"
+    return proc.stdout
+
+
+def figure(pattern: str, stdout: str, *, positive: bool = True) -> float:
+    """The number that ``pattern`` (one ``NUMBER`` group) finds in ``stdout``: finite, > 0."""
+    match = re.search(pattern.replace("NUMBER", NUMBER), stdout, re.MULTILINE)
+    assert match, f"no line matching {pattern!r} in:\n{stdout}"
+    value = float(match.group(1))
+    assert math.isfinite(value) and (value > 0 if positive else value >= 0), match.group(0)
+    return value
+
+
+def printed_json(stdout: str) -> dict:
+    """The JSON summary a figure script prints last (torchrl may log lines before it)."""
+    text = "\n" + stdout
+    return json.loads(text[text.index("\n{\n") :])
+
+
+def check_png(path: Path) -> None:
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f"{path} is not a PNG"
+
+
+def read_table(path: Path, rows: int) -> tuple[list[str], list[list[float]]]:
+    """Header and numeric rows of a CSV written by a figure script; all cells finite."""
+    with open(path, newline="") as f:
+        header, *body = list(csv.reader(f))
+    assert header[0] == "action" and len(body) == rows
+    values = [[float(x) for x in row] for row in body]
+    assert all(len(v) == len(header) and all(map(math.isfinite, v)) for v in values)
+    assert [v[0] for v in values] == list(range(rows))
+    return header, values
+
+
+def test_fig7_step_size(tmp_path):
+    out = tmp_path / "out"
+    args = ["--budget", "60", "--explore-envs", "2", "--targets", "2", "--actions", "3"]
+    stdout = run("examples/fig7_step_size.py", [*args, *TINY_MPC, "--out", str(out)], tmp_path)
+    labels = ["step 5", "step 2", "variable"]
+    check_png(out / "fig7_step_size.png")
+    header, _ = read_table(out / "fig7_step_size.csv", rows=4)
+    assert header[1:4] == [f"{k} mean" for k in labels] and len(header) == 1 + 3 + 3 * 2
+    summary = json.loads((out / "fig7_step_size.json").read_text())
+    assert summary == printed_json(stdout)
+    assert set(summary["metrics"]) == set(labels) and summary["targets"] == 2
+    for m in summary["metrics"].values():
+        assert set(m) == {"actions_to_150", "steady_mean_px2", "steady_std_px2"}
+        assert all(math.isfinite(x) and x >= 0 for x in m.values())
+    cache = torch.load(out / "rl_snapshots.pt")  # what fig8_lfd_vs_rl.py reads
+    assert tuple(cache["snapshots"]) == FRACTIONS and cache["budget"] == 60
+    assert cache["mpc"] == {"num_candidates": 100, "horizon": 2}
+
+
+def test_fig8_lfd_vs_rl(tmp_path):
+    out = tmp_path / "out"
+    args = ["--budget", "60", "--explore-envs", "1", "--targets", "2", "--actions", "3"]
+    args += ["--num-demos", "1", "--pretrain-steps", "20"]
+    stdout = run("examples/fig8_lfd_vs_rl.py", [*args, *TINY_MPC, "--out", str(out)], tmp_path)
+    labels = ["LfD (1 demos)", *[f"RL {round(f * 100)} %" for f in FRACTIONS]]
+    check_png(out / "fig8_lfd_vs_rl.png")
+    header, _ = read_table(out / "fig8_lfd_vs_rl.csv", rows=4)
+    assert header[1:] == [f"{k} median" for k in labels]
+    summary = json.loads((out / "fig8_lfd_vs_rl.json").read_text())
+    assert summary == printed_json(stdout)
+    assert list(summary["results"]) == labels
+    for r in summary["results"].values():
+        assert r["of"] == 2 and 0 <= r["successes"] <= 2 and len(r["actions"]) == 2
+        assert 0 < r["mean_actions"] <= 3
+    assert summary["demo_transitions"] > 0 and summary["target_seeds"] == [100, 101]
+    assert len(list((out / "demos").glob("*.mkv"))) == 1
+    assert (out / "rl_snapshots.pt").exists()
+
+
+def test_bench_env(tmp_path):
+    stdout = run("benchmarks/bench_env.py", ["--steps", "2"], tmp_path)
+    for obs in ("state", "pixels"):
+        figure(rf"^{obs}\s+NUMBER\s", stdout)  # ms/step
+        figure(rf"^{obs}\s+\S+\s+NUMBER$", stdout)  # x real time
+    figure(r"one by one :\s+NUMBER ms", stdout)
+    figure(r"2 threads  :\s+NUMBER ms", stdout)
+    figure(r"batched speed-up\s+:\s+NUMBERx", stdout)
+
+
+def test_bench_planners(tmp_path):
+    args = ["--threads", "1", "--repeats", "1", "--torchrl-repeats", "1"]
+    stdout = run("benchmarks/bench_planners.py", args, tmp_path)
+    for n, h in [(10_000, 12), (5_000, 5)]:
+        figure(rf"RandomShooting N=\s*{n} H=\s*{h}: median\s+NUMBER ms", stdout)
+        figure(rf"CEMPlanner\(optim_steps=1\) N=\s*{n} H=\s*{h}: median\s+NUMBER ms", stdout)
+        figure(rf"CEMPlanner.* N=\s*{n} H=\s*{h}:.*RandomShooting is\s+NUMBERx faster", stdout)
+    figure(r"memory added by RandomShooting: NUMBER MB", stdout, positive=False)
+
+
+@pytest.mark.parametrize("source", [["--frames", "3"], ["--env", "2"]], ids=["synthetic", "env"])
+def test_bench_tracking(source, tmp_path):
+    stdout = run("benchmarks/bench_tracking.py", [*source, "--repeats", "1"], tmp_path)
+    assert f"frames: {source[1]} " in stdout
+    figure(r"MarkerTracker.track: median NUMBER ms wall, \S+ ms CPU", stdout)
+    figure(r"full-frame search alone .*: median NUMBER ms wall", stdout)
+    figure(r"max tissue error over the run: NUMBER px", stdout, positive=False)
