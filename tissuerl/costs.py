@@ -8,7 +8,11 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["total_error", "rms_px", "is_success"]
+__all__ = ["SUCCESS_PX2", "is_success", "rms_px", "total_error"]
+
+# The paper's stopping threshold on the total error, px²: the one default every task, loop and
+# plot starts from (a task may set its own ``success_px2``).
+SUCCESS_PX2 = 50.0
 
 
 def total_error(tissue_px: torch.Tensor, target_px: torch.Tensor) -> torch.Tensor:

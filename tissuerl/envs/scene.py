@@ -59,15 +59,17 @@ class SceneConfig:
     nodes: tuple[int, int] = (13, 13)
     size_m: tuple[float, float] = (0.16, 0.12)
     mass_kg: float = 0.35
-    stiffness: float = 20.0
+    stiffness: float = 10.0
     damping: float = 0.1
-    grip_stiffness: float = 40.0
-    grasp_uv: tuple[tuple[float, float], ...] = ((0.3, 0.62), (0.7, 0.62))
+    grip_stiffness: float = 100.0
+    # The paper task's scene: held at two interior patches, with the four markers placed so
+    # that they move by tens of pixels while the wrists stay in their squares.
+    grasp_uv: tuple[tuple[float, float], ...] = ((4 / 12, 7 / 12), (8 / 12, 7 / 12))
     tissue_uv: tuple[tuple[float, float], ...] = (
-        (0.2, 0.3),
-        (0.45, 0.25),
-        (0.75, 0.3),
-        (0.5, 0.5),
+        (3 / 12, 4 / 12),
+        (9 / 12, 4 / 12),
+        (6 / 12, 5 / 12),
+        (6 / 12, 10 / 12),
     )
     grasp_patch: int = 1
     timestep: float = 0.005

@@ -10,20 +10,12 @@ import dataclasses
 
 import numpy as np
 
+from tissuerl.costs import SUCCESS_PX2
+from tissuerl.envs.contract import bound_and_clip
 from tissuerl.envs.scene import SceneConfig
 from tissuerl.envs.sim import TissueSim, TissueSimulationError, step_period
 
 __all__ = ["TissueConfig", "TissueTask", "WristCommand"]
-
-# The default scene of the task: a 13 x 13 lattice held at two interior patches, with the four
-# markers placed so that they move by tens of pixels while the wrists stay in their squares.
-_DEFAULT_SCENE = SceneConfig(
-    nodes=(13, 13),
-    grasp_uv=((4 / 12, 7 / 12), (8 / 12, 7 / 12)),
-    tissue_uv=((3 / 12, 4 / 12), (9 / 12, 4 / 12), (6 / 12, 5 / 12), (6 / 12, 10 / 12)),
-    stiffness=10.0,
-    grip_stiffness=100.0,
-)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,11 +42,11 @@ class TissueConfig:
             counts as inverted and ends the episode with :class:`TissueSimulationError`.
     """
 
-    scene: SceneConfig = _DEFAULT_SCENE
+    scene: SceneConfig = SceneConfig()
     control_period: float = 0.5
     max_step_px: float = 10.0
     workspace_half_px: float = 45.0
-    success_px2: float = 50.0
+    success_px2: float = SUCCESS_PX2
     max_steps: int = 1000
     target_settle_periods: int = 3
     stiffness_range: tuple[float, float] | None = None
@@ -143,13 +135,12 @@ class TissueTask:
         """Turn an action (wrist displacements, pixels, ``[A, 2]``) into this period's command.
 
         The action is bounded to ``max_step_px`` and the desired positions clipped into the
-        workspace; both are reported per arm in ``clipped``, never silently applied.
+        workspace (:func:`~tissuerl.envs.contract.bound_and_clip`, the contract's own rule);
+        both are reported per arm in ``clipped``, never silently applied.
         """
-        action = np.asarray(action, dtype=np.float64)
-        bound = self.config.max_step_px
-        bounded = np.clip(action, -bound, bound)
-        want, clipped = self.clip_to_workspace(self.sim.wrist_px() + bounded)
-        clipped = clipped | np.any(bounded != action, axis=-1)
+        want, clipped = bound_and_clip(
+            self.sim.wrist_px(), action, self.config.max_step_px, self.workspace_px
+        )
         return WristCommand(want, clipped, self.sim.wrist_mocap_for_px(want))
 
     def check_valid(self, where: str) -> None:
@@ -211,22 +202,31 @@ class TissueTask:
         for _ in range(1 + self.config.target_settle_periods):
             step_period([sim], [target], self.nsub)
 
+    def settled_tissue(self, wrist_px: np.ndarray) -> np.ndarray:
+        """Where the tissue points settle with the wrists held at ``wrist_px`` (``[A, 2]``).
+
+        Settles from the rest state; the episode's own state is saved first and restored
+        after, so it is untouched.
+
+        Returns:
+            Tissue-point pixels, ``[P, 2]``.
+        """
+        saved = self.sim.get_state()
+        try:
+            self.sim.reset()
+            self.settle_at(wrist_px)
+            return self.sim.tissue_px()
+        finally:
+            self.sim.set_state(saved)
+
     def sample_target(self, random_state: np.random.Generator) -> np.ndarray:
         """A reachable target: where the tissue points settle for a random wrist placement.
 
-        The grippers are driven to a uniformly random position in their workspaces from the
-        rest state; the episode's own state is saved first and restored after, so it is
-        untouched.
+        The same draw as :meth:`tissuerl.envs.TaskEnv.sample_target`: the wrists uniformly
+        random in their workspaces, then :meth:`settled_tissue`.
 
         Returns:
             Target tissue-point pixels, ``[P, 2]``.
         """
         ws = self.workspace_px
-        wrist = random_state.uniform(ws[:, 0], ws[:, 1])
-        saved = self.sim.get_state()
-        try:
-            self.sim.reset()
-            self.settle_at(wrist)
-            return self.sim.tissue_px()
-        finally:
-            self.sim.set_state(saved)
+        return self.settled_tissue(random_state.uniform(ws[:, 0], ws[:, 1]))

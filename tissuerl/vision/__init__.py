@@ -19,7 +19,7 @@ from tissuerl.vision.sources import (
     VideoFileSource,
 )
 from tissuerl.vision.tracker import MarkerTracker, TrackResult
-from tissuerl.vision.transform import VisionTransform
+from tissuerl.vision.transform import VisionTransform, tracking_specs
 
 __all__ = [
     "Blobs",
@@ -41,6 +41,7 @@ __all__ = [
     "check_frame",
     "default_color_classes",
     "draw_overlay",
+    "tracking_specs",
     "write_png",
     "write_video",
 ]

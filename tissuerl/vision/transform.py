@@ -13,9 +13,27 @@ from torchrl.envs.transforms import Transform
 from tissuerl.vision.config import TrackerConfig
 from tissuerl.vision.tracker import MarkerTracker
 
-__all__ = ["VisionTransform"]
+__all__ = ["VisionTransform", "tracking_specs"]
 
 ExpectedFrom = str | Mapping[str, np.ndarray] | Callable[[TensorDictBase], Mapping] | None
+
+
+def tracking_specs(
+    config: TrackerConfig, batch: tuple[int, ...] | torch.Size = (), device=None
+) -> dict:
+    """Specs of what tracking adds to an observation, for every colour class ``c``.
+
+    ``c_px`` ``[*B, N, 2]`` float32 pixels, ``c_found`` ``[*B, N]`` bool, and ``tracking_ok``
+    ``[*B, 1]`` bool: the keys of :class:`VisionTransform` and of any env that tracks markers
+    itself (a robot's camera), so both declare the same spec.
+    """
+    out = {}
+    for c in config.classes:
+        n = c.num_points
+        out[f"{c.name}_px"] = Unbounded(shape=(*batch, n, 2), dtype=torch.float32, device=device)
+        out[f"{c.name}_found"] = Binary(n=n, shape=(*batch, n), dtype=torch.bool, device=device)
+    out["tracking_ok"] = Binary(n=1, shape=(*batch, 1), dtype=torch.bool, device=device)
+    return out
 
 
 class VisionTransform(Transform):
@@ -105,18 +123,8 @@ class VisionTransform(Transform):
             self._config = self._infer_config(observation_spec)
             self.out_keys = self._keys_for(self._config)
         pix = observation_spec[self.in_keys[0]]
-        batch, device = pix.shape[:-3], pix.device
-        for c in self._config.classes:
-            n = c.num_points
-            observation_spec[f"{c.name}_px"] = Unbounded(
-                shape=(*batch, n, 2), dtype=torch.float32, device=device
-            )
-            observation_spec[f"{c.name}_found"] = Binary(
-                n=n, shape=(*batch, n), dtype=torch.bool, device=device
-            )
-        observation_spec["tracking_ok"] = Binary(
-            n=1, shape=(*batch, 1), dtype=torch.bool, device=device
-        )
+        for key, spec in tracking_specs(self._config, pix.shape[:-3], pix.device).items():
+            observation_spec[key] = spec
         return observation_spec
 
     def _expected(self, td: TensorDictBase, index: int) -> dict | None:

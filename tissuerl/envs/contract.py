@@ -1,0 +1,369 @@
+"""The task contract every tissuerl backend shares: specs, reward, episode end, action handling.
+
+One place owns what "the tissue task" means to a model, a planner or a learning loop: the
+keys and specs of the observation and action, the reward (minus the total error), termination
+below ``success_px2`` and truncation after ``max_steps``, the action bound and the workspace
+clip, reachable target sampling and the vision option. A backend supplies only what differs:
+how the wrists are moved and how markers and wrists are observed (simulated physics in
+:class:`~tissuerl.envs.TissueEnv`, a robot over ROS in ``tissuerl.hardware.RavenEnv``, a
+kinematic toy in :class:`~tissuerl.envs.KinematicEnv`). The split follows dm_control's
+physics/task/environment and TorchRL's narrow ``_reset``/``_step`` interface: a backend
+implements five small hooks (see :class:`TaskEnv`) and never builds a spec or a reward.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from tissuerl.costs import SUCCESS_PX2, is_success, total_error
+
+if TYPE_CHECKING:
+    from tissuerl.vision import TrackerConfig
+
+__all__ = ["OBS_SOURCES", "TaskEnv", "TaskSpec", "bound_and_clip"]
+
+OBS_SOURCES = ("state", "vision")
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSpec:
+    """What every backend of the task agrees on: counts, bounds, timing and thresholds.
+
+    Args:
+        num_points: tissue points ``P``.
+        num_arms: arms ``A``.
+        max_step_px: bound on each wrist's commanded displacement per step, pixels.
+        control_period: seconds per env step (the paper's 0.5 s).
+        success_px2: the episode terminates below this total error, px² (the paper's 50).
+        max_steps: the episode is truncated after this many steps (the paper's 1,000).
+        image_width: camera image width, pixels.
+        image_height: camera image height, pixels.
+    """
+
+    num_points: int = 4
+    num_arms: int = 2
+    max_step_px: float = 10.0
+    control_period: float = 0.5
+    success_px2: float = SUCCESS_PX2
+    max_steps: int = 1000
+    image_width: int = 644
+    image_height: int = 482
+
+    def __post_init__(self) -> None:
+        for name in ("num_points", "num_arms", "max_steps", "image_width", "image_height"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"TaskSpec.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("max_step_px", "control_period", "success_px2"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"TaskSpec.{name} must be positive, got {getattr(self, name)}")
+
+    @classmethod
+    def of(cls, config: Any) -> TaskSpec:
+        """The spec of any task configuration that has these attributes (e.g. ``TissueConfig``)."""
+        if isinstance(config, cls):
+            return config
+        names = [f.name for f in dataclasses.fields(cls)]
+        missing = [n for n in names if not hasattr(config, n)]
+        if missing:
+            raise TypeError(f"{type(config).__name__} is no task configuration: lacks {missing}")
+        return cls(**{n: getattr(config, n) for n in names})
+
+
+def bound_and_clip(
+    wrist_px: np.ndarray, action: np.ndarray, max_step_px: float, workspace_px: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Desired wrist pixels for an action, after the action bound and the workspace square.
+
+    Args:
+        wrist_px: current wrist pixels ``[..., A, 2]``.
+        action: commanded displacement, pixels ``[..., A, 2]``.
+        max_step_px: bound on each coordinate of the displacement, pixels.
+        workspace_px: per-arm squares ``[..., A, 2, 2]`` = ``[[u_min, v_min], [u_max, v_max]]``.
+
+    Returns:
+        ``(desired_px [..., A, 2], clipped [..., A])``: ``clipped`` is True for an arm whose
+        action the bound or the workspace changed (reported, never silently applied).
+    """
+    action = np.asarray(action, dtype=np.float64)
+    bounded = np.clip(action, -max_step_px, max_step_px)
+    want = np.asarray(wrist_px, dtype=np.float64) + bounded
+    desired = np.clip(want, workspace_px[..., 0, :], workspace_px[..., 1, :])
+    clipped = np.any(np.abs(desired - want) > 1e-9, axis=-1) | np.any(bounded != action, axis=-1)
+    return desired, clipped
+
+
+class TaskEnv(EnvBase):
+    """The tissue task over any backend: one spec, one reward, one episode logic.
+
+    Subclasses are backends. They call ``super().__init__`` with their :class:`TaskSpec` (or a
+    config that has its fields) and implement:
+
+    - ``_start_episode(index, rng)``: put tissue ``index`` in its starting state.
+    - ``_wrist_px()``: current wrist pixels ``[n, A, 2]``, what actions are relative to.
+    - ``_move_wrists(desired_px)``: carry out one control period towards ``[n, A, 2]`` desired
+      wrist pixels; return each wrist's distance from its desired pixel after it, ``[n, A]``.
+    - ``_read()``: ``{"tissue_px": [n, P, 2], "robot_px": [n, A, 2]}`` numpy pixels, plus
+      ``"pixels"`` ``[n, H, W, 3]`` uint8 when rendering, ``"lost"`` ``[n]`` bool to truncate
+      an episode, and the tracking keys when the backend tracks markers itself.
+    - ``_workspaces()``: per tissue and arm wrist squares ``[n, A, 2, 2]`` pixels.
+
+    and, for reachable targets, ``_settled_tissue(wrist_px, index)``: where the tissue points
+    settle with the wrists held at ``[A, 2]`` pixels (the episode's state left untouched, or
+    restored). Class attributes: ``renders`` (the backend can fill ``pixels``, which makes
+    ``obs_source="vision"`` available by tracking them), ``tracks_itself`` (its positions are
+    already a tracker's, as on a robot), ``target_margin_px`` (sampled wrist placements stay
+    this far inside the squares).
+
+    Args:
+        spec: the task's counts, bounds, timing and thresholds (any config with those fields).
+        from_pixels: also return camera frames in ``pixels``.
+        obs_source: ``"state"`` (the backend's marker positions) or ``"vision"`` (markers
+            tracked in the frames by :class:`~tissuerl.vision.VisionTransform`).
+        tracker_config: tracker settings for ``obs_source="vision"`` (default: green tissue
+            points, blue wrists, counts from the spec).
+        batch_size: ``()`` or ``[B]``.
+        seed: seed of the env's random generator (episode starts and targets).
+        device: torch device of the outputs.
+    """
+
+    renders = False
+    tracks_itself = False
+    target_margin_px = 0.0
+
+    def __init__(
+        self,
+        spec: Any,
+        *,
+        from_pixels: bool = False,
+        obs_source: str = "state",
+        tracker_config: TrackerConfig | None = None,
+        batch_size: tuple[int, ...] | torch.Size = (),
+        seed: int | None = None,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        batch_size = torch.Size(batch_size)
+        name = type(self).__name__
+        if len(batch_size) > 1:
+            raise ValueError(f"{name} supports batch_size () or [B], got {tuple(batch_size)}")
+        if obs_source not in OBS_SOURCES:
+            raise ValueError(f"obs_source must be one of {OBS_SOURCES}, got {obs_source!r}")
+        if obs_source == "vision" and not (self.renders or self.tracks_itself):
+            raise ValueError(f"{name} draws no camera frames: use obs_source='state'")
+        if from_pixels and not (self.renders or self.tracks_itself):
+            raise ValueError(f"{name} draws no camera frames: from_pixels is not available")
+        super().__init__(device=device, batch_size=batch_size)
+        self.task_spec = TaskSpec.of(spec)
+        self.obs_source = obs_source
+        self.from_pixels = from_pixels or (obs_source == "vision" and not self.tracks_itself)
+        self._vision = None
+        self._tracker_config = tracker_config
+        if obs_source == "vision" and not self.tracks_itself:
+            from tissuerl.vision import VisionTransform  # state-only use never loads vision
+
+            self._vision = VisionTransform(self.tracker_config, expected_from="state")
+        n = batch_size.numel()
+        s = self.task_spec
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._targets = np.zeros((n, s.num_points, 2))
+        self._clipped = np.zeros((n, s.num_arms), dtype=bool)
+        self._residual = np.zeros((n, s.num_arms))
+        self._rng = np.random.default_rng(seed)
+
+    # -- what backends share -------------------------------------------------------------
+    @property
+    def num_points(self) -> int:
+        """Number of tissue points."""
+        return self.task_spec.num_points
+
+    @property
+    def num_arms(self) -> int:
+        """Number of arms."""
+        return self.task_spec.num_arms
+
+    @property
+    def tracker_config(self) -> TrackerConfig:
+        """The marker tracker's settings for vision (default colours, the spec's counts)."""
+        if self._tracker_config is None:
+            from tissuerl.vision import TrackerConfig
+
+            self._tracker_config = TrackerConfig.for_counts(self.num_points, self.num_arms)
+        return self._tracker_config
+
+    @property
+    def workspace_px(self) -> torch.Tensor:
+        """Per-arm wrist workspace ``[A, 2, 2]`` = ``[[u_min, v_min], [u_max, v_max]]``, pixels.
+
+        With per-episode grasp randomisation each tissue has its own; this is the first one's.
+        """
+        return torch.as_tensor(self._workspaces()[0], dtype=torch.float32)
+
+    def command(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Desired wrist pixels ``[n, A, 2]`` and ``clipped`` ``[n, A]`` for ``[n, A, 2]`` moves."""
+        return bound_and_clip(
+            self._wrist_px(), action, self.task_spec.max_step_px, self._workspaces()
+        )
+
+    def sample_target(
+        self, rng: np.random.Generator | int | None = None, *, index: int = 0
+    ) -> torch.Tensor:
+        """A reachable target: where the tissue points settle for a random wrist placement.
+
+        The wrists' placement is uniform in their workspace squares (``target_margin_px``
+        inside); the backend reports where the tissue settles there (a simulator on a saved
+        and restored state, a robot by driving there and back).
+
+        Args:
+            rng: a generator, a seed, or None for the env's own generator.
+            index: which tissue of a batch.
+
+        Returns:
+            Target tissue-point pixels ``[P, 2]``, float32.
+        """
+        if rng is None:
+            rng = self._rng
+        elif not isinstance(rng, np.random.Generator):
+            rng = np.random.default_rng(rng)
+        ws = self._workspaces()[index]
+        m = self.target_margin_px
+        wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
+        return torch.as_tensor(self._settled_tissue(wrist, index), dtype=torch.float32)
+
+    # -- specs -----------------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        """Declare the contract's specs; call once at the end of a backend's ``__init__``."""
+        bs, s = self.batch_size, self.task_spec
+        p, a = s.num_points, s.num_arms
+        obs = Composite(
+            tissue_px=Unbounded(shape=(*bs, p, 2), dtype=torch.float32),
+            robot_px=Unbounded(shape=(*bs, a, 2), dtype=torch.float32),
+            target_px=Unbounded(shape=(*bs, p, 2), dtype=torch.float32),
+            error_px2=Unbounded(shape=(*bs, 1), dtype=torch.float32),
+            clipped=Bounded(low=0, high=1, shape=(*bs, a), dtype=torch.bool),
+            servo_residual_px=Unbounded(shape=(*bs, a), dtype=torch.float32),
+            shape=bs,
+        )
+        if self.from_pixels:
+            shape = (*bs, s.image_height, s.image_width, 3)
+            obs["pixels"] = Bounded(low=0, high=255, shape=shape, dtype=torch.uint8)
+        if self.obs_source == "vision":
+            from tissuerl.vision import tracking_specs
+
+            obs.update(tracking_specs(self.tracker_config, bs))
+        self.observation_spec = obs
+        self.action_spec = Bounded(
+            low=-s.max_step_px, high=s.max_step_px, shape=(*bs, a, 2), dtype=torch.float32
+        )
+        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=torch.float32)
+        flag = Categorical(2, shape=(*bs, 1), dtype=torch.bool)
+        self.full_done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=bs
+        )
+
+    # -- EnvBase hooks ---------------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        n = self.batch_size.numel()
+        mask = np.ones(n, dtype=bool)
+        given = None
+        if tensordict is not None:
+            if "_reset" in tensordict.keys():  # noqa: SIM118 - a TensorDict
+                mask = tensordict.get("_reset").reshape(n, -1).any(-1).cpu().numpy()
+            if "target_px" in tensordict.keys():  # noqa: SIM118 - a TensorDict
+                given = tensordict.get("target_px").reshape(n, self.num_points, 2)
+                given = given.detach().cpu().double().numpy()
+        for i in np.flatnonzero(mask):
+            self._start_episode(int(i), self._rng)
+            if given is not None:
+                self._targets[i] = given[i]
+            else:
+                self._targets[i] = self._default_target(int(i))
+            self._steps[i] = 0
+            self._clipped[i] = False
+            self._residual[i] = 0.0
+        obs = self._observation(done=False)
+        if self._vision is not None:
+            flags = torch.as_tensor(mask).reshape(*self.batch_size, 1)
+            reset_in = TensorDict({"_reset": flags}, batch_size=self.batch_size)
+            obs = self._vision._reset(reset_in, obs)
+        return obs
+
+    def _default_target(self, index: int) -> np.ndarray:
+        """The target of an episode whose reset input gives none: a sampled reachable one."""
+        return self.sample_target(self._rng, index=index).double().numpy()
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = self.batch_size.numel()
+        action = tensordict.get("action").reshape(n, self.num_arms, 2)
+        action = action.detach().cpu().double().numpy()
+        if not np.all(np.isfinite(action)):
+            name = type(self).__name__
+            raise ValueError(f"{name} received a non-finite action: {action.tolist()}")
+        desired, clipped = self.command(action)
+        self._residual = np.asarray(self._move_wrists(desired), dtype=np.float64).reshape(n, -1)
+        self._clipped = clipped
+        self._steps += 1
+        obs = self._observation(done=True)
+        return obs if self._vision is None else self._vision(obs)
+
+    def _observation(self, done: bool) -> TensorDictBase:
+        bs, s = self.batch_size, self.task_spec
+        p, a = s.num_points, s.num_arms
+        seen = self._read()
+        f32 = dict(dtype=torch.float32, device=self.device)
+        tissue = torch.as_tensor(np.asarray(seen.pop("tissue_px")), **f32).reshape(*bs, p, 2)
+        target = torch.as_tensor(self._targets, **f32).reshape(*bs, p, 2)
+        error = total_error(tissue, target).unsqueeze(-1)
+        lost = np.asarray(seen.pop("lost", np.zeros(bs.numel(), bool)), dtype=bool)
+        out = {
+            "tissue_px": tissue,
+            "robot_px": torch.as_tensor(np.asarray(seen.pop("robot_px")), **f32).reshape(*bs, a, 2),
+            "target_px": target,
+            "error_px2": error,
+            "clipped": torch.as_tensor(self._clipped, device=self.device).reshape(*bs, a),
+            "servo_residual_px": torch.as_tensor(self._residual, **f32).reshape(*bs, a),
+        }
+        pixels = seen.pop("pixels", None)
+        if self.from_pixels:
+            frames = torch.as_tensor(np.asarray(pixels), device=self.device)
+            out["pixels"] = frames.reshape(*bs, *frames.shape[-3:])
+        for key, value in seen.items():  # a self-tracking backend's tracking keys
+            value = torch.as_tensor(np.asarray(value), device=self.device)
+            out[key] = value.reshape(*bs, *value.shape[1:])
+        flags = {
+            "terminated": is_success(error, s.success_px2),
+            "truncated": torch.as_tensor((self._steps >= s.max_steps) | lost).reshape(*bs, 1),
+        }
+        for key, flag in flags.items():
+            out[key] = (flag & done).to(self.device).reshape(*bs, 1)
+        out["done"] = out["terminated"] | out["truncated"]
+        if done:
+            out["reward"] = -error
+        return TensorDict(out, batch_size=bs, device=self.device)
+
+    # -- what a backend supplies -----------------------------------------------------------
+    def _start_episode(self, index: int, rng: np.random.Generator) -> None:
+        raise NotImplementedError
+
+    def _wrist_px(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _move_wrists(self, desired_px: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _read(self) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def _workspaces(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _settled_tissue(self, wrist_px: np.ndarray, index: int) -> np.ndarray:
+        raise NotImplementedError(f"{type(self).__name__} cannot sample reachable targets")
