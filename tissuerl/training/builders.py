@@ -2,32 +2,22 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import torch
 
 from tissuerl.data import MixedReplayBuffer, make_buffer
 from tissuerl.models import TissueDynamics
-from tissuerl.planners import CEM, JacobianServo, RandomShooting, StepSchedule
+from tissuerl.planners import PlannerSettings, StepSchedule, list_planners, parse_step
+from tissuerl.planners import make_planner as _make_planner
 
 __all__ = [
-    "PLANNERS",
     "demo_files",
     "make_learner_parts",
     "make_planner",
     "parse_step",
 ]
-
-PLANNERS = ("random", "cem", "jacobian")
-
-
-def parse_step(step: str | float | None) -> float | StepSchedule:
-    """``"variable"``/``None`` -> the paper's 5/2/1 px schedule; ``"robot"`` -> 8/4 px; a number."""
-    if step is None or step == "variable":
-        return StepSchedule()
-    if step == "robot":
-        return StepSchedule(thresholds_px2=(150.0,), steps_px=(8.0, 4.0))
-    return float(step)
 
 
 def make_planner(
@@ -35,42 +25,27 @@ def make_planner(
     model: torch.nn.Module | None,
     *,
     workspace_px: torch.Tensor,
-    num_candidates: int = 10_000,
-    horizon: int = 12,
+    num_candidates: int = PlannerSettings.num_candidates,
+    horizon: int = PlannerSettings.horizon,
     step_px: float | StepSchedule | None = None,
-    max_step_px: float = 10.0,
+    max_step_px: float = PlannerSettings.max_step_px,
     seed: int | None = None,
 ):
-    """A planner by name: ``random`` (the paper's random shooting), ``cem`` or ``jacobian``.
+    """A registered planner by name (:func:`tissuerl.planners.make_planner` with keywords)."""
+    settings = PlannerSettings(num_candidates, horizon, step_px, max_step_px, seed)
+    return _make_planner(name, model, workspace_px=workspace_px, settings=settings)
 
-    ``jacobian`` is the model-free baseline (no world model); its step limit is the largest
-    step of ``step_px``.
-    """
-    if name == "random":
-        return RandomShooting(
-            model,
-            num_candidates=num_candidates,
-            horizon=horizon,
-            step_px=step_px,
-            workspace_px=workspace_px,
-            seed=seed,
+
+def __getattr__(name: str):
+    if name == "PLANNERS":
+        warnings.warn(
+            "tissuerl.training.builders.PLANNERS is deprecated; use "
+            "tissuerl.planners.list_planners()",
+            DeprecationWarning,
+            stacklevel=2,
         )
-    if name == "cem":
-        # CEM refines its sampling: a fifth of the random-shooting budget per iteration.
-        return CEM(
-            model,
-            num_candidates=max(num_candidates // 5, 50),
-            horizon=horizon,
-            step_px=step_px,
-            workspace_px=workspace_px,
-            seed=seed,
-        )
-    if name == "jacobian":
-        schedule = step_px if step_px is not None else StepSchedule()
-        biggest = max(schedule.steps_px) if isinstance(schedule, StepSchedule) else schedule
-        limit = min(float(biggest), max_step_px)
-        return JacobianServo(max_step_px=limit, workspace_px=workspace_px)
-    raise ValueError(f"unknown planner {name!r}; choose one of {PLANNERS}")
+        return tuple(list_planners())
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_learner_parts(

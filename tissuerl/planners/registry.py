@@ -1,0 +1,193 @@
+"""Named planners: ``make_planner(name, model, ...)``, ``list_planners()``, ``register_planner``.
+
+The command line's ``--planner`` choices come from here, so a planner registered in a user's
+script is selectable like the built-in ones. A builder takes the world model (``None`` for a
+model-free planner), the wrists' workspace and one :class:`PlannerSettings`.
+
+Examples:
+    >>> from tissuerl.planners import list_planners
+    >>> list_planners()
+    ['cem', 'jacobian', 'random']
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import torch
+
+from tissuerl.planners.base import Planner
+from tissuerl.planners.cem import CEM
+from tissuerl.planners.jacobian import JacobianServo
+from tissuerl.planners.random_shooting import RandomShooting
+from tissuerl.planners.schedule import StepSchedule
+
+__all__ = [
+    "PlannerEntry",
+    "PlannerSettings",
+    "UnknownPlannerError",
+    "list_planners",
+    "make_planner",
+    "parse_step",
+    "planner_entry",
+    "register_planner",
+]
+
+
+class UnknownPlannerError(KeyError):
+    """No planner is registered under that name."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerSettings:
+    """Per-run planner settings; the defaults are the paper's robot MPC (Methods).
+
+    Args:
+        num_candidates: candidate move sequences per step ``N`` (paper: 10,000).
+        horizon: planning horizon ``H``, control periods (paper: 12).
+        step_px: move size in pixels, or a :class:`StepSchedule`; ``None``: the paper's
+            variable schedule (5 / 2 / 1 px).
+        max_step_px: the env's action bound, pixels (a model-free servo's step limit).
+        seed: seed of the planner's sampling.
+    """
+
+    num_candidates: int = 10_000
+    horizon: int = 12
+    step_px: float | StepSchedule | None = None
+    max_step_px: float = 10.0
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.num_candidates < 1 or self.horizon < 1:
+            raise ValueError("PlannerSettings: num_candidates and horizon must be >= 1")
+
+
+Builder = Callable[[torch.nn.Module | None, torch.Tensor, PlannerSettings], Planner]
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerEntry:
+    """A registered planner.
+
+    Args:
+        name: the registry key (``--planner NAME``).
+        build: ``(model, workspace_px, settings) -> Planner``.
+        uses_model: False for a model-free planner (the loops then learn nothing).
+        description: one line for listings and ``--help``.
+    """
+
+    name: str
+    build: Builder
+    uses_model: bool = True
+    description: str = ""
+
+
+_PLANNERS: dict[str, PlannerEntry] = {}
+
+
+def register_planner(
+    name: str,
+    build: Builder,
+    *,
+    uses_model: bool = True,
+    description: str = "",
+    overwrite: bool = False,
+) -> PlannerEntry:
+    """Register a planner builder under ``name``.
+
+    Raises:
+        ValueError: ``name`` is taken (pass ``overwrite=True``).
+    """
+    if name in _PLANNERS and not overwrite:
+        raise ValueError(f"a planner named {name!r} is registered already; pass overwrite=True")
+    entry = PlannerEntry(name, build, uses_model, description)
+    _PLANNERS[name] = entry
+    return entry
+
+
+def list_planners() -> list[str]:
+    """Names of the registered planners, sorted."""
+    return sorted(_PLANNERS)
+
+
+def planner_entry(name: str) -> PlannerEntry:
+    """The registered planner ``name``.
+
+    Raises:
+        UnknownPlannerError: no such planner (the message lists the registered ones).
+    """
+    try:
+        return _PLANNERS[name]
+    except KeyError:
+        raise UnknownPlannerError(
+            f"unknown planner {name!r}; choose one of {list_planners()} "
+            "(add one with tissuerl.planners.register_planner)"
+        ) from None
+
+
+def make_planner(
+    name: str,
+    model: torch.nn.Module | None,
+    *,
+    workspace_px: torch.Tensor,
+    settings: PlannerSettings | None = None,
+    **fields,
+) -> Planner:
+    """A planner by name, with ``settings`` (or its fields as keywords) applied.
+
+    Args:
+        name: a name from :func:`list_planners`.
+        model: the world model (``None`` for a model-free planner).
+        workspace_px: per-arm wrist squares ``[A, 2, 2]`` pixels.
+        settings: per-run settings (default :class:`PlannerSettings`).
+        **fields: fields of :class:`PlannerSettings` replacing those of ``settings``.
+    """
+    settings = dataclasses.replace(settings or PlannerSettings(), **fields)
+    return planner_entry(name).build(model, workspace_px, settings)
+
+
+def parse_step(step: str | float | None) -> float | StepSchedule:
+    """``"variable"``/``None`` -> the paper's 5/2/1 px schedule; ``"robot"`` -> 8/4 px; a number."""
+    if step is None or step == "variable":
+        return StepSchedule()
+    if step == "robot":
+        return StepSchedule(thresholds_px2=(150.0,), steps_px=(8.0, 4.0))
+    return float(step)
+
+
+def _random(model, workspace_px, s: PlannerSettings) -> Planner:
+    return RandomShooting(
+        model,
+        num_candidates=s.num_candidates,
+        horizon=s.horizon,
+        step_px=s.step_px,
+        workspace_px=workspace_px,
+        seed=s.seed,
+    )
+
+
+def _cem(model, workspace_px, s: PlannerSettings) -> Planner:
+    # CEM refines its sampling: a fifth of the random-shooting budget per iteration.
+    return CEM(
+        model,
+        num_candidates=max(s.num_candidates // 5, 50),
+        horizon=s.horizon,
+        step_px=s.step_px,
+        workspace_px=workspace_px,
+        seed=s.seed,
+    )
+
+
+def _jacobian(model, workspace_px, s: PlannerSettings) -> Planner:
+    # The model-free baseline: its step limit is the schedule's largest step.
+    schedule = s.step_px if s.step_px is not None else StepSchedule()
+    biggest = max(schedule.steps_px) if isinstance(schedule, StepSchedule) else schedule
+    return JacobianServo(max_step_px=min(float(biggest), s.max_step_px), workspace_px=workspace_px)
+
+
+register_planner("random", _random, description="the paper's random shooting with best prefix")
+register_planner("cem", _cem, description="cross-entropy method over the discrete moves")
+register_planner(
+    "jacobian", _jacobian, uses_model=False, description="model-free image-Jacobian servo"
+)
