@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tissuerl.costs import SUCCESS_PX2
 from tissuerl.demos.loading import _open, track_demonstration
 from tissuerl.demos.metadata import DemoError, DemoMetadata
 
@@ -47,7 +48,7 @@ def error_over_time(path: str | Path, *, tissue_class: str = "tissue") -> ErrorC
 
 
 def plot_error(
-    path: str | Path, out: str | Path, *, success_px2: float | None = 50.0
+    path: str | Path, out: str | Path, *, success_px2: float | None = SUCCESS_PX2
 ) -> ErrorCurve:
     """Plots a demonstration's error over time into an image file (PNG, SVG, PDF)."""
     import matplotlib

@@ -67,7 +67,8 @@ class LfDConfig:
         train_steps_per_action: online gradient steps per action during control.
         demo_fraction: share of online minibatches drawn from the demonstrations (``None``:
             uniform over demonstrations and own experience, one replay memory as in the paper).
-        threshold_px2: control stops below this total error (paper: 50 px²).
+        threshold_px2: control stops below this total error, px² (``None``: the task's
+            ``success_px2``, the paper's 50).
         max_actions: give up after this many actions.
         normalize: normalise the model's inputs and outputs (fitted on the demonstrations).
         seed: seed of every random component of the loop.
@@ -78,7 +79,7 @@ class LfDConfig:
     lr: float = 0.01
     train_steps_per_action: int = 1
     demo_fraction: float | None = None
-    threshold_px2: float = 50.0
+    threshold_px2: float | None = None
     max_actions: int = 1000
     normalize: bool = True
     seed: int = 0
@@ -86,7 +87,9 @@ class LfDConfig:
     def __post_init__(self) -> None:
         if self.pretrain_steps < 0 or self.train_steps_per_action < 0:
             raise ValueError("pretrain_steps and train_steps_per_action must be >= 0")
-        if self.batch_size < 1 or self.max_actions < 1 or self.threshold_px2 <= 0:
-            raise ValueError("batch_size, max_actions and threshold_px2 must be positive")
+        if self.batch_size < 1 or self.max_actions < 1:
+            raise ValueError("batch_size and max_actions must be positive")
+        if self.threshold_px2 is not None and not self.threshold_px2 > 0:
+            raise ValueError(f"threshold_px2 must be positive or None, got {self.threshold_px2}")
         if self.demo_fraction is not None and not 0.0 <= self.demo_fraction <= 1.0:
             raise ValueError(f"demo_fraction must be in [0, 1] or None, got {self.demo_fraction}")

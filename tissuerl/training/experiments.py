@@ -80,16 +80,7 @@ def explore_with_snapshots(
     """
     mpc = dict(SIM_MPC if mpc is None else mpc)
     model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=config.seed)
-    learner = Learner(
-        model,
-        buffers,
-        lr=config.lr,
-        batch_size=config.batch_size,
-        train_steps_per_action=config.train_steps_per_action,
-        warmup=config.warmup,
-        refit_every=config.refit_every,
-        normalize=config.normalize,
-    )
+    learner = Learner.from_config(model, buffers, config)
     explorer = EpsilonGreedy(
         env.num_arms,
         eps_start=config.eps_start,
@@ -138,7 +129,7 @@ def evaluate(
         env,
         planner,
         max_actions=max_actions,
-        threshold_px2=env.config.success_px2,
+        threshold_px2=None,
         target_px=targets,
         stop_on_success=stop_on_success,
     )
@@ -150,14 +141,7 @@ def pretrained_lfd(demos, num_points: int, num_arms: int, config: LfDConfig) -> 
     if config.demo_fraction is not None:
         buffers.demo_fraction = config.demo_fraction
     buffers.extend_demos(demos)
-    learner = Learner(
-        model,
-        buffers,
-        lr=config.lr,
-        batch_size=config.batch_size,
-        train_steps_per_action=config.train_steps_per_action,
-        normalize=config.normalize,
-    )
+    learner = Learner.from_config(model, buffers, config)
     learner.pretrain(config.pretrain_steps)
     return learner
 

@@ -9,6 +9,7 @@ from tensordict import TensorDictBase
 
 from tissuerl.data import MixedReplayBuffer
 from tissuerl.models import DynamicsTrainer
+from tissuerl.training.config import LfDConfig, MBRLConfig
 
 __all__ = ["Learner"]
 
@@ -65,6 +66,28 @@ class Learner:
         self.actions = 0
         self.last_loss = math.nan
         self._last_refit = 0
+
+    @classmethod
+    def from_config(
+        cls, model: torch.nn.Module, buffers: MixedReplayBuffer, config: MBRLConfig | LfDConfig
+    ) -> Learner:
+        """A learner with a loop configuration's settings (lr, batch, steps per action, ...).
+
+        ``MBRLConfig`` also sets ``warmup`` and ``refit_every``; LfD keeps the defaults (its
+        model is pretrained, so it learns online from the first action).
+        """
+        extra = {}
+        if isinstance(config, MBRLConfig):
+            extra = dict(warmup=config.warmup, refit_every=config.refit_every)
+        return cls(
+            model,
+            buffers,
+            lr=config.lr,
+            batch_size=config.batch_size,
+            train_steps_per_action=config.train_steps_per_action,
+            normalize=config.normalize,
+            **extra,
+        )
 
     @property
     def train_steps(self) -> int:

@@ -8,8 +8,9 @@
   the evaluation of a trained controller.
 
 An env here is any TorchRL env with ``tissue_px``, ``robot_px``, ``target_px``,
-``error_px2`` observations and an ``action`` ``[*B, A, 2]`` in pixels, batch ``()`` or ``[B]``
-(``TissueEnv``; the Raven env has the same contract).
+``error_px2`` observations and an ``action`` ``[*B, A, 2]`` in pixels, batch ``()`` or ``[B]``:
+every backend of :class:`tissuerl.envs.TaskEnv` (``TissueEnv``, ``RavenEnv``, ...). The success
+threshold is the env's own (``env.task_spec.success_px2``) unless a loop is given one.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from tissuerl.costs import SUCCESS_PX2
 from tissuerl.data import to_transitions
 from tissuerl.training.checkpoint import Checkpointer
 from tissuerl.training.config import LfDConfig, MBRLConfig
@@ -28,7 +30,21 @@ from tissuerl.training.exploration import EpsilonGreedy
 from tissuerl.training.learner import Learner
 from tissuerl.training.logging import RunLog
 
-__all__ = ["EpisodeResult", "control", "run_lfd", "run_mbrl", "mbrl_state", "load_mbrl_state"]
+__all__ = [
+    "EpisodeResult",
+    "control",
+    "load_mbrl_state",
+    "mbrl_state",
+    "run_lfd",
+    "run_mbrl",
+    "success_threshold",
+]
+
+
+def success_threshold(env) -> float:
+    """The env's success threshold on the total error, px² (the paper's 50 without one)."""
+    spec = getattr(env, "task_spec", None) or getattr(env, "config", None)
+    return float(getattr(spec, "success_px2", SUCCESS_PX2))
 
 
 def _planner_info(planner, observation: TensorDictBase) -> tuple[float, float]:
@@ -174,7 +190,7 @@ def control(
     planner,
     *,
     max_actions: int,
-    threshold_px2: float = 50.0,
+    threshold_px2: float | None = None,
     target_px: torch.Tensor | None = None,
     learner: Learner | None = None,
     stop_on_success: bool = True,
@@ -190,7 +206,8 @@ def control(
         env: the environment (``TissueEnv`` contract), batch ``()`` or ``[B]``.
         planner: the controller (a :class:`~tissuerl.planners.Planner`).
         max_actions: most actions per env.
-        threshold_px2: success threshold on the total error, px².
+        threshold_px2: success threshold on the total error, px² (default: the env's
+            ``success_px2``, the paper's 50).
         target_px: targets ``[*B, P, 2]`` for the reset (default: the env samples them).
         learner: learn online from every action (Algorithm 2); ``None`` keeps the model fixed.
         stop_on_success: end when every env is below the threshold (else run on, as for the
@@ -200,6 +217,8 @@ def control(
             action, and ``render(observation, None)`` after the last; frames are returned.
     """
     bs = env.batch_size
+    if threshold_px2 is None:
+        threshold_px2 = success_threshold(env)
     td = TensorDict({}, batch_size=bs)
     if target_px is not None:
         td.set("target_px", torch.as_tensor(target_px, dtype=torch.float32).reshape(*bs, -1, 2))
@@ -259,6 +278,7 @@ def run_lfd(
     pretrain: bool = True,
     log: RunLog | None = None,
     render: Callable | None = None,
+    progress: bool = False,
 ) -> EpisodeResult:
     """Learning from demonstration (Algorithm 2) on one task.
 
@@ -266,7 +286,8 @@ def run_lfd(
     (:func:`tissuerl.demos.load_demonstrations` into ``learner.buffers.demos``). The model is
     pretrained for ``config.pretrain_steps`` (skip with ``pretrain=False`` to reuse one
     pretrained model across tasks), then MPC runs with one online update per action until the
-    error is below ``config.threshold_px2`` or ``config.max_actions``.
+    error is below ``config.threshold_px2`` (the env's ``success_px2`` by default) or
+    ``config.max_actions``; ``progress`` shows a bar over the pretraining.
     """
     if pretrain:
         if len(learner.buffers.demos) < 2:
@@ -274,7 +295,7 @@ def run_lfd(
                 "run_lfd needs demonstrations in learner.buffers.demos; load them with "
                 "tissuerl.demos.load_demonstrations(paths, buffer=learner.buffers.demos)"
             )
-        learner.pretrain(config.pretrain_steps)
+        learner.pretrain(config.pretrain_steps, progress=progress)
     return control(
         env,
         planner,

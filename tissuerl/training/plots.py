@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tissuerl.costs import SUCCESS_PX2
+
 __all__ = ["plot_error_curves"]
 
 
@@ -15,7 +17,7 @@ def plot_error_curves(
     path: str | Path,
     *,
     title: str = "",
-    threshold_px2: float | None = 50.0,
+    threshold_px2: float | None = SUCCESS_PX2,
     log_y: bool = True,
     band: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Path:
