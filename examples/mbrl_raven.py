@@ -1,11 +1,14 @@
 """Learning-based MPC for tissue manipulation: the paper's method, end to end.
 
-By default this runs on the simulated tissue (no robot, no set-up): it records three scripted
-demonstrations, learns the tissue dynamics from them (learning from demonstration, the
-paper's Algorithm 2) and moves the four tissue points onto a reachable target with the
-paper's robot MPC settings (random shooting, H = 12, 10,000 candidates, variable step),
-updating the model online until the total error is below 50 px². ``--mode rl`` explores
-with epsilon-greedy first (Algorithm 1), with checkpoints and ``--resume``.
+By default this runs on the simulated tissue of the ``paper`` task (no robot, no set-up): it
+records three scripted demonstrations, learns the tissue dynamics from them (learning from
+demonstration, the paper's Algorithm 2) and moves the four tissue points onto a reachable
+target with the paper's robot MPC settings (random shooting, H = 12, 10,000 candidates,
+variable step), updating the model online until the total error is below the task's
+threshold (50 px²). As in the paper the loop closes through the camera: the markers are
+tracked in the rendered frames (``--obs state`` plans on the exact projections instead).
+``--mode rl`` explores with epsilon-greedy first (Algorithm 1), with checkpoints and
+``--resume``; ``--task`` and ``--planner`` take any registered name.
 
 Writes into ``--out``: ``logs/`` (per-action CSV through torchrl's CSVLogger, one table per
 phase), ``error.png`` (error against action number; ``explore_error.png`` in rl mode),
@@ -13,6 +16,7 @@ phase), ``error.png`` (error against action number; ``explore_error.png`` in rl 
 ``success``, ``wall_s``, ...).
 
     python examples/mbrl_raven.py                      # LfD on the simulated tissue
+    python examples/mbrl_raven.py --obs state --planner cem
     python examples/mbrl_raven.py --mode rl --out runs/rl
     python examples/mbrl_raven.py --mode rl --out runs/rl --resume   # after a kill
     python examples/mbrl_raven.py --backend ros --dry-run   # a Raven over ROS 1: check only
@@ -33,30 +37,34 @@ import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import tissuerl  # noqa: E402
 
-def make_env(args: argparse.Namespace):
-    """The backend: a TorchRL env with the ``TissueEnv`` contract (batch ``()``)."""
+
+def make_env(args: argparse.Namespace, **kwargs):
+    """The backend: a TorchRL env with the task contract (``tissuerl.envs.TaskEnv``)."""
     if args.backend == "sim":
-        from tissuerl.envs import TissueEnv
-
-        return TissueEnv(seed=args.seed)
+        return tissuerl.make(args.task, seed=args.seed, obs_source=args.obs, **kwargs)
     if args.backend == "ros":  # a Raven II/IV, or the fake node, over ROS 1
+        from tissuerl.envs import TaskSpec, task_entry
         from tissuerl.hardware.backend import make_ros_env
 
-        return make_ros_env(args)
+        return make_ros_env(args, TaskSpec.of(task_entry(args.task).config))
     raise SystemExit(f"unknown backend {args.backend!r}; this build offers: sim, ros")
 
 
 def make_explore_env(args: argparse.Namespace, env):
     """Env for exploration: ``--explore-envs`` simulated tissues side by side, or ``env``."""
     if args.backend == "sim" and args.explore_envs > 1:
-        from tissuerl.envs import TissueEnv
-
-        return TissueEnv(env.config, batch_size=[args.explore_envs], seed=args.seed)
+        return make_env(args, batch_size=[args.explore_envs])
     return env
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The options; their defaults come from the library's configurations and registries."""
+    from tissuerl.envs import OBS_SOURCES
+    from tissuerl.planners import PlannerSettings, list_planners
+    from tissuerl.training import LfDConfig, MBRLConfig
+
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--backend",
@@ -64,20 +72,34 @@ def build_parser() -> argparse.ArgumentParser:
         default="sim",
         help="sim (the simulated tissue) or ros (a Raven II/IV, or the fake node, over ROS 1)",
     )
+    p.add_argument("--task", choices=tissuerl.list_tasks(), default="paper", help="named task")
+    p.add_argument(
+        "--obs",
+        choices=OBS_SOURCES,
+        default="vision",
+        help="sim backend: markers tracked in the rendered camera frames (vision, the paper's "
+        "loop) or the simulator's exact projections (state); the robot always uses vision",
+    )
     p.add_argument("--mode", choices=("lfd", "rl"), default="lfd")
-    p.add_argument("--planner", choices=("random", "cem", "jacobian"), default="random")
+    p.add_argument("--planner", choices=list_planners(), default="random")
     p.add_argument("--demos", type=Path, help="demonstration video(s) or folder (lfd)")
     p.add_argument("--num-demos", type=int, default=3, help="scripted demos made without --demos")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=MBRLConfig.seed)
     p.add_argument("--target-seed", type=int, default=1000, help="seed of the sampled target")
     p.add_argument("--target", help="explicit target 'u,v;u,v;...' in pixels (one per point)")
     p.add_argument("--out", type=Path, default=Path("runs/mbrl_raven"))
-    p.add_argument("--candidates", type=int, default=10_000, help="MPC candidates N")
-    p.add_argument("--horizon", type=int, default=12, help="MPC horizon H")
+    p.add_argument(
+        "--candidates", type=int, default=PlannerSettings.num_candidates, help="MPC candidates N"
+    )
+    p.add_argument("--horizon", type=int, default=PlannerSettings.horizon, help="MPC horizon H")
     p.add_argument("--step", default="variable", help="'variable', 'robot' (8/4 px) or pixels")
-    p.add_argument("--budget", type=int, default=5000, help="exploration actions (rl)")
+    p.add_argument(
+        "--budget", type=int, default=MBRLConfig.exploration_actions, help="exploration (rl)"
+    )
     p.add_argument("--explore-envs", type=int, default=1, help="tissues explored side by side")
-    p.add_argument("--pretrain-steps", type=int, default=None, help="LfD pretraining steps")
+    p.add_argument(
+        "--pretrain-steps", type=int, default=LfDConfig.pretrain_steps, help="LfD pretraining"
+    )
     p.add_argument("--max-actions", type=int, default=150, help="most MPC actions on the task")
     p.add_argument("--checkpoint-every", type=int, default=500, help="actions (rl)")
     p.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
@@ -99,20 +121,12 @@ def parse_target(text: str, num_points: int) -> torch.Tensor:
     return target
 
 
-def sample_target(env, seed: int) -> torch.Tensor:
-    """A reachable target from the env's own sampling at ``seed``."""
-    if hasattr(env, "sample_target"):  # the robot: the tissue seen at a random wrist placement
-        return env.sample_target(seed)
-    env.set_seed(seed)
-    return env.reset()["target_px"].clone()
-
-
 def load_demos(args, env, learner) -> int:
     """Fills the demonstration buffer (recording scripted demos first without --demos)."""
     from tissuerl import demos
     from tissuerl.training.builders import demo_files
 
-    period = env.config.control_period
+    period = env.task_spec.control_period
     if args.demos is not None:
         paths = demo_files(args.demos)
     elif args.backend == "ros":  # recorded on the robot, through its camera topic
@@ -124,7 +138,7 @@ def load_demos(args, env, learner) -> int:
         )  # fmt: skip
     else:
         paths = demos.record_scripted_demos(
-            args.out / "demos", num_demos=args.num_demos, seed=args.seed
+            args.out / "demos", num_demos=args.num_demos, seed=args.seed, config=env.config
         )
     summary = demos.load_demonstrations(paths, buffer=learner.buffers.demos, control_period=period)
     print(f"demonstrations: {summary}", file=sys.stderr)
@@ -165,98 +179,141 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(run_dry(args))
     if args.threads:
         torch.set_num_threads(args.threads)
-    from tissuerl.training import (
-        Checkpointer,
-        EpsilonGreedy,
-        Learner,
-        LfDConfig,
-        MBRLConfig,
-        RunLog,
-        control,
-        load_mbrl_state,
-        plot_error_curves,
-        run_mbrl,
-    )
-    from tissuerl.training.builders import make_learner_parts, make_planner, parse_step
+    from tissuerl.planners import PlannerSettings, parse_step, planner_entry
+    from tissuerl.training.builders import make_learner_parts
 
     t0 = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
     env = make_env(args)
-    target = (
-        parse_target(args.target, env.num_points)
-        if args.target
-        else sample_target(env, args.target_seed)
-    )
+    if args.target:
+        target = parse_target(args.target, env.num_points)
+    else:  # a reachable target, drawn by the backend (the robot drives there and back)
+        target = env.sample_target(args.target_seed)
     model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=args.seed)
-    mb, lfd = MBRLConfig(exploration_actions=args.budget, seed=args.seed), LfDConfig()
-    learner = Learner(
-        model, buffers, lr=mb.lr, batch_size=mb.batch_size, warmup=mb.warmup,
-        refit_every=mb.refit_every if args.mode == "rl" else 0, normalize=mb.normalize,
-    )  # fmt: skip
-    uses_model = args.planner != "jacobian"
-    planner_kw = dict(
-        workspace_px=env.workspace_px,
+    uses_model = planner_entry(args.planner).uses_model
+    settings = PlannerSettings(
         num_candidates=args.candidates,
         horizon=args.horizon,
-        max_step_px=env.config.max_step_px,
+        max_step_px=env.task_spec.max_step_px,
         seed=args.seed,
     )
-    summary: dict = {"mode": args.mode, "planner": args.planner, "backend": args.backend}
-    logs = args.out / "logs"
-    if uses_model and args.mode == "lfd":
-        summary["demo_transitions"] = load_demos(args, env, learner)
-        steps = lfd.pretrain_steps if args.pretrain_steps is None else args.pretrain_steps
-        learner.pretrain(steps, progress=not args.no_progress)
-        summary["pretrain_steps"] = steps
-    elif uses_model:
-        xenv = make_explore_env(args, env)
-        explorer = EpsilonGreedy(
-            env.num_arms, budget=mb.exploration_actions, step_px=mb.explore_step_px, seed=args.seed
-        )
-        xplanner = make_planner(args.planner, model, step_px=mb.explore_step_px, **planner_kw)
-        ckpt = Checkpointer(args.out / "checkpoint.pt", every=args.checkpoint_every)
-        resume_at = None
-        if args.resume:
-            resume_at, state = ckpt.load()
-            load_mbrl_state(state, learner, explorer, xplanner)
-            print(f"resumed at action {resume_at}", file=sys.stderr)
-        log = RunLog(logs, "explore", total=mb.exploration_actions,
-                     progress=not args.no_progress, resume_at=resume_at)  # fmt: skip
-        run_mbrl(xenv, learner, explorer, xplanner, mb, checkpointer=ckpt, log=log)
-        ckpt.save(_final_state(learner, explorer, xplanner), learner.actions)
-        log.write_table()
-        log.close()
-        plot_error_curves(
-            {"exploration (epsilon-greedy)": [math.nan, *log.column("error_px2")]},
-            args.out / "explore_error.png",
-            title="Error during exploration",
-        )
-        summary["exploration_actions"] = learner.actions
-    planner = make_planner(args.planner, model, step_px=parse_step(args.step), **planner_kw)
-    log = RunLog(logs, "control", total=args.max_actions, progress=not args.no_progress)
-    render = None if args.no_video else make_renderer(env, model if uses_model else None)
-    result = control(
-        env,
-        planner,
-        max_actions=args.max_actions,
-        threshold_px2=env.config.success_px2,
-        target_px=target,
-        learner=learner if uses_model else None,
-        log=log,
-        render=render,
+    summary: dict = {
+        "mode": args.mode,
+        "planner": args.planner,
+        "backend": args.backend,
+        "task": args.task,
+        "obs": "vision" if args.backend == "ros" else args.obs,
+    }
+    if uses_model and args.mode == "rl":
+        learner = explore(args, env, model, buffers, settings, summary)
+    else:
+        learner = None
+    planner = make_planner(args, model, env, settings, step_px=parse_step(args.step))
+    model = model if uses_model else None
+    result = run_on_task(args, env, model, buffers, planner, learner, target, summary)
+    write_results(args, env, result, target, summary, t0)
+    env.close()
+    return summary
+
+
+def make_planner(args, model, env, settings, *, step_px):
+    from tissuerl.planners import make_planner as make
+
+    ws = env.workspace_px
+    return make(args.planner, model, workspace_px=ws, settings=settings, step_px=step_px)
+
+
+def explore(args, env, model, buffers, settings, summary: dict):
+    """Model-based RL (Algorithm 1): epsilon-greedy exploration with online training."""
+    from tissuerl.training import (
+        Checkpointer,
+        EpsilonGreedy,
+        Learner,
+        MBRLConfig,
+        RunLog,
+        load_mbrl_state,
+        mbrl_state,
+        plot_error_curves,
+        run_mbrl,
     )
+
+    mb = MBRLConfig(exploration_actions=args.budget, seed=args.seed)
+    learner = Learner.from_config(model, buffers, mb)
+    xenv = make_explore_env(args, env)
+    explorer = EpsilonGreedy(
+        env.num_arms, budget=mb.exploration_actions, step_px=mb.explore_step_px, seed=args.seed
+    )
+    xplanner = make_planner(args, model, env, settings, step_px=mb.explore_step_px)
+    ckpt = Checkpointer(args.out / "checkpoint.pt", every=args.checkpoint_every)
+    resume_at = None
+    if args.resume:
+        resume_at, state = ckpt.load()
+        load_mbrl_state(state, learner, explorer, xplanner)
+        print(f"resumed at action {resume_at}", file=sys.stderr)
+    log = RunLog(args.out / "logs", "explore", total=mb.exploration_actions,
+                 progress=not args.no_progress, resume_at=resume_at)  # fmt: skip
+    run_mbrl(xenv, learner, explorer, xplanner, mb, checkpointer=ckpt, log=log)
+    ckpt.save(mbrl_state(learner, explorer, xplanner), learner.actions)
     log.write_table()
     log.close()
+    if xenv is not env:
+        xenv.close()
+    plot_error_curves(
+        {"exploration (epsilon-greedy)": [math.nan, *log.column("error_px2")]},
+        args.out / "explore_error.png",
+        title="Error during exploration",
+    )
+    summary["exploration_actions"] = learner.actions
+    return learner
+
+
+def run_on_task(args, env, model, buffers, planner, learner, target, summary: dict):
+    """MPC on the task: LfD (Algorithm 2) pretrains first; a model-free planner learns nothing."""
+    from tissuerl.training import Learner, LfDConfig, RunLog, control, run_lfd
+
+    uses_model = model is not None
+    log = RunLog(args.out / "logs", "control", total=args.max_actions,
+                 progress=not args.no_progress)  # fmt: skip
+    render = None if args.no_video else make_renderer(env, model if uses_model else None)
+    try:
+        if args.mode == "lfd" and uses_model:
+            lfd = LfDConfig(
+                pretrain_steps=args.pretrain_steps, max_actions=args.max_actions, seed=args.seed
+            )
+            learner = Learner.from_config(model, buffers, lfd)
+            summary["demo_transitions"] = load_demos(args, env, learner)
+            summary["pretrain_steps"] = lfd.pretrain_steps
+            return run_lfd(env, learner, planner, lfd, target_px=target, log=log, render=render,
+                           progress=not args.no_progress)  # fmt: skip
+        return control(
+            env,
+            planner,
+            max_actions=args.max_actions,
+            target_px=target,
+            learner=learner if uses_model else None,
+            log=log,
+            render=render,
+        )
+    finally:
+        log.write_table()
+        log.close()
+
+
+def write_results(args, env, result, target, summary: dict, t0: float) -> None:
+    """``error.png``, ``run.mp4`` and ``summary.json`` in ``--out``."""
+    from tissuerl.training import plot_error_curves
+
     errors = result.errors.reshape(-1).tolist()
     plot_error_curves(
         {f"{args.mode} / {args.planner}": errors},
         args.out / "error.png",
-        title=f"{args.mode.upper()} on the {args.backend} backend",
+        threshold_px2=env.task_spec.success_px2,
+        title=f"{args.mode.upper()} on the {args.backend} backend ({args.task})",
     )
     if result.frames:
         from tissuerl.vision import write_video
 
-        write_video(args.out / "run.mp4", result.frames, fps=1.0 / env.config.control_period)
+        write_video(args.out / "run.mp4", result.frames, fps=1.0 / env.task_spec.control_period)
     success_action = int(result.success_action.reshape(-1)[0])
     summary.update(
         final_error_px2=float(errors[-1]),
@@ -264,6 +321,7 @@ def main(argv: list[str] | None = None) -> dict:
         actions=len(errors) - 1,
         success=success_action >= 0,
         success_action=success_action,
+        success_px2=env.task_spec.success_px2,
         target_px=target.tolist(),
         seed=args.seed,
         candidates=args.candidates,
@@ -273,14 +331,6 @@ def main(argv: list[str] | None = None) -> dict:
     )
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary))
-    env.close()
-    return summary
-
-
-def _final_state(learner, explorer, planner) -> dict:
-    from tissuerl.training import mbrl_state
-
-    return mbrl_state(learner, explorer, planner)
 
 
 if __name__ == "__main__":
