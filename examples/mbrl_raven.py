@@ -26,6 +26,7 @@ phase), ``error.png`` (error against action number; ``explore_error.png`` in rl 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
@@ -71,6 +72,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("sim", "ros"),
         default="sim",
         help="sim (the simulated tissue) or ros (a Raven II/IV, or the fake node, over ROS 1)",
+    )
+    p.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import a module first (one that registers its own tasks or planners)",
     )
     p.add_argument("--task", choices=tissuerl.list_tasks(), default="paper", help="named task")
     p.add_argument(
@@ -169,7 +178,17 @@ def make_renderer(env, model):
     return render
 
 
+def import_plugins(argv: list[str] | None) -> None:
+    """Import the ``--import MODULE`` modules first, so that the tasks and planners they
+    register are choices of ``--task`` and ``--planner``."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--import", dest="imports", action="append", default=[])
+    for name in pre.parse_known_args(argv)[0].imports:
+        importlib.import_module(name)
+
+
 def main(argv: list[str] | None = None) -> dict:
+    import_plugins(argv)
     args = build_parser().parse_args(argv)
     if args.dry_run:
         if args.backend != "ros":

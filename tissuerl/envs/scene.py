@@ -152,8 +152,20 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
     Returns:
         The dm_control MJCF root; compile it with ``mjcf.Physics.from_mjcf_model``.
     """
-    nx, ny = cfg.nodes
     root = mjcf.RootElement(model="tissue")
+    _add_options_and_camera(root, cfg)
+    marker_nodes = _add_nodes(root, cfg)
+    _add_springs(root, cfg)
+    _add_grippers(root, cfg, marker_nodes)
+    root.asset.add("material", name="emissive", emission=1.0, specular=0, shininess=0)
+    for geom in root.find_all("geom"):
+        if geom.name and "marker" in geom.name:
+            geom.material = "emissive"
+    return root
+
+
+def _add_options_and_camera(root: mjcf.RootElement, cfg: SceneConfig) -> None:
+    """Physics options, rendering quality, the floor and the top-down camera."""
     root.compiler.angle = "radian"
     # Contacts are off: the sheet is planar and the grippers act through springs only.
     root.option.set_attributes(timestep=cfg.timestep, integrator="implicitfast", gravity=(0, 0, 0))
@@ -188,6 +200,11 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
         xyaxes=(1, 0, 0, 0, 1, 0),
     )
 
+
+def _add_nodes(root: mjcf.RootElement, cfg: SceneConfig) -> dict[tuple[int, int], int]:
+    """The lattice's point masses and the tissue markers; returns ``{(col, row): marker}``."""
+    nx, ny = cfg.nodes
+    world = root.worldbody
     node_mass = cfg.mass_kg / (nx * ny)
     node_radius = 0.18 * min(cfg.size_m[0] / (nx - 1), cfg.size_m[1] / (ny - 1))
     marker_z = node_radius + 0.0005
@@ -242,7 +259,12 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
                 )
     if len(marker_nodes) != len(cfg.tissue_uv):
         raise ValueError(f"two tissue points fall on the same lattice node: {cfg.tissue_uv}")
+    return marker_nodes
 
+
+def _add_springs(root: mjcf.RootElement, cfg: SceneConfig) -> None:
+    """Structural and shear springs between neighbouring nodes (not between fixed ones)."""
+    nx, ny = cfg.nodes
     spring = dict(stiffness=cfg.stiffness, width=0.0006, rgba=TISSUE_RGBA)
     for row in range(ny):
         for col in range(nx):
@@ -256,6 +278,12 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
                 tendon.add("site", site=node_name(col, row))
                 tendon.add("site", site=node_name(c2, r2))
 
+
+def _add_grippers(
+    root: mjcf.RootElement, cfg: SceneConfig, marker_nodes: dict[tuple[int, int], int]
+) -> None:
+    """Mocap grippers with their wrist markers, each holding a patch of nodes by springs."""
+    world = root.worldbody
     grasp_nodes = [cfg.node_index(uv) for uv in cfg.grasp_uv]
     if len(set(grasp_nodes)) != len(grasp_nodes) or set(grasp_nodes) & set(marker_nodes):
         raise ValueError("grasp points must be distinct lattice nodes that carry no marker")
@@ -318,9 +346,3 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
             )
             tendon.add("site", site=site.name)
             tendon.add("site", site=node_name(c2, r2))
-
-    root.asset.add("material", name="emissive", emission=1.0, specular=0, shininess=0)
-    for geom in root.find_all("geom"):
-        if geom.name and "marker" in geom.name:
-            geom.material = "emissive"
-    return root

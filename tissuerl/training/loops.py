@@ -252,15 +252,10 @@ def control(
         h_stars.append(torch.full_like(err, h_star))
         success = torch.where((success < 0) & (err < threshold_px2), k, success)
         if log is not None:
-            log.log(
-                k,
-                error_px2=float(err.float().mean()),
-                h_star=h_star,
-                epsilon=0.0,
-                step_px=step,
-                loss=learner.last_loss if learner is not None else math.nan,
-                explored=0.0,
-            )
+            loss = learner.last_loss if learner is not None else math.nan
+            error = float(err.float().mean())
+            log.log(k, error_px2=error, h_star=h_star, epsilon=0.0, step_px=step, loss=loss,
+                    explored=0.0)  # fmt: skip
         obs = nxt.exclude("reward", "done", "terminated", "truncated")
     if render is not None:
         frames.append(render(obs, None))
