@@ -10,7 +10,6 @@ state) over a :class:`~tissuerl.envs.TissueTask`.
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from tissuerl.envs import TissueConfig, TissueTask
@@ -20,52 +19,25 @@ __all__ = ["SimCamera", "SimDriver"]
 
 
 class SimCamera:
-    """Renders a tissue's top-down camera, by default in a cheaper look with the same markers.
-
-    Software OpenGL (Mesa's llvmpipe, what ``MUJOCO_GL=egl`` gives on a machine without a
-    GPU) spends most of a frame on the lattice's ~570 spring tendons, drawn as capsules
-    (~1-3 s a frame on a busy 2-core machine), and much of the rest on the 169 finely
-    tessellated node spheres. With ``fast=True`` (default) the springs are hidden and curved
-    geoms are tessellated with 16 x 8 instead of 28 x 16 facets (in this camera's GL context
-    only): ~0.1-0.2 s a frame. The node spheres, the green tissue markers, the grippers
-    and the blue wrist markers stay where they are, and marker centroids measured by
-    :class:`~tissuerl.vision.MarkerTracker` stay within ~0.06 px of the exact projection, as
-    on the full render.
+    """A tissue's top-down camera in one look: :meth:`TissueSim.render` with ``fast`` bound.
 
     Args:
         sim: The simulated tissue.
-        fast: The cheaper look; False renders exactly like ``TissueEnv.render``.
+        fast: The cheaper look (see :meth:`~tissuerl.envs.TissueSim.render`); False renders
+            exactly like ``TissueEnv.render``.
     """
 
     def __init__(self, sim: TissueSim, *, fast: bool = True) -> None:
         self.sim = sim
         self.fast = fast
-        self._renderer: mujoco.Renderer | None = None
-        self._option = mujoco.MjvOption()
-        if fast:
-            self._option.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = False
 
     def render(self) -> np.ndarray:
         """The current camera frame, ``[H, W, 3]`` uint8 RGB."""
-        if self._renderer is None:
-            s, quality = self.sim.scene, self.sim.model.vis.quality
-            saved = quality.numslices, quality.numstacks
-            if self.fast:
-                # Built-in geom meshes are tessellated when the GL context is made; the
-                # model's settings are restored after, so other renderers are unaffected.
-                quality.numslices, quality.numstacks = 16, 8
-            try:
-                self._renderer = mujoco.Renderer(self.sim.model, s.image_height, s.image_width)
-            finally:
-                quality.numslices, quality.numstacks = saved
-        self._renderer.update_scene(self.sim.data, camera="top", scene_option=self._option)
-        return self._renderer.render()
+        return self.sim.render(fast=self.fast)
 
     def close(self) -> None:
-        """Frees the renderer."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        """Frees the renderers (they belong to the sim)."""
+        self.sim.close()
 
 
 class SimDriver:
