@@ -183,3 +183,23 @@ def test_import_tissuerl_stays_light() -> None:
     code = "import sys, tissuerl; print('mujoco' in sys.modules, 'rospy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("make", [lambda: KinematicEnv(seed=0), lambda: TissueEnv(seed=0)])
+def test_clipped_is_reported_per_step_in_a_rollout(make) -> None:
+    """Each step's ``clipped`` is that step's: the flags once shared one buffer, so every step
+    of a rollout showed the last step's (and a model trained on them saw wrong labels)."""
+    env = make()
+
+    def push_right(td):
+        td["action"] = torch.tensor([[10.0, 0.0], [0.0, 0.0]])
+        return td
+
+    out = env.rollout(5, push_right)  # the square's border is 45 px away: the fifth clips
+    assert out["next", "clipped"][:, 0].tolist() == [False, False, False, False, True]
+    assert not out["next", "clipped"][:, 1].any()
+    last = env.step(push_right(out[-1]["next"].clone()))["next"]
+    assert last["clipped"].tolist() == [True, False]
+    env.reset()  # a new episode must not rewrite what an earlier step returned
+    assert last["clipped"].tolist() == [True, False]
+    env.close()

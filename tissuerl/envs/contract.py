@@ -328,7 +328,8 @@ class TaskEnv(EnvBase):
             "robot_px": torch.as_tensor(np.asarray(seen.pop("robot_px")), **f32).reshape(*bs, a, 2),
             "target_px": target,
             "error_px2": error,
-            "clipped": torch.as_tensor(self._clipped, device=self.device).reshape(*bs, a),
+            # a copy: a bool array would share memory, and later steps reuse the buffer
+            "clipped": torch.tensor(self._clipped, device=self.device).reshape(*bs, a),
             "servo_residual_px": torch.as_tensor(self._residual, **f32).reshape(*bs, a),
         }
         pixels = seen.pop("pixels", None)
