@@ -189,7 +189,7 @@ class CEM(ShootingPlanner):
                 )
                 elite = _elites(score, self.num_elites)  # [B, E]
                 elite_moves = moves.gather(
-                    3, elite.T.reshape(1, 1, batch, -1).expand(self.horizon, num_arms, batch, -1)
+                    3, elite.reshape(1, 1, batch, -1).expand(self.horizon, num_arms, batch, -1)
                 )
                 one_hot = torch.nn.functional.one_hot(elite_moves, NUM_MOVES)
                 freq = one_hot.float().mean(3)  # [H, A, B, 5]
@@ -219,7 +219,7 @@ class GaussianCEM(ShootingPlanner):
         num_candidates: sequences sampled per iteration and env.
         horizon: H.
         iterations: CEM iterations per call.
-        num_elites: elites per iteration.
+        num_elites: elites per iteration, >= 2 (their spread is the next iteration's).
         smoothing: weight kept from the previous mean and spread, in ``[0, 1)``.
         max_step_px: per-coordinate action bound in pixels (the env's ``max_step_px``).
         init_std_px: initial spread in pixels (default ``max_step_px / 2``).
@@ -263,6 +263,11 @@ class GaussianCEM(ShootingPlanner):
         self.init_std_px = float(init_std_px) if init_std_px is not None else self.max_step_px / 2
         self.min_std_px = float(min_std_px)
         _check_cem(num_candidates, iterations, num_elites, smoothing)
+        if num_elites < 2:
+            raise ValueError(
+                f"GaussianCEM estimates its spread from the elites: need num_elites >= 2, "
+                f"got {num_elites}"
+            )
         self.num_candidates = int(num_candidates)
         self.iterations = int(iterations)
         self.num_elites = int(num_elites)
@@ -317,7 +322,7 @@ class GaussianCEM(ShootingPlanner):
                 )
                 elite = _elites(score, self.num_elites)  # [B, E]
                 elite_disp = disp.gather(
-                    3, elite.T.reshape(1, 1, batch, -1).expand(rows, horizon, batch, -1)
+                    3, elite.reshape(1, 1, batch, -1).expand(rows, horizon, batch, -1)
                 )
                 mean = self.smoothing * mean + (1 - self.smoothing) * elite_disp.mean(
                     3, keepdim=True
