@@ -7,7 +7,13 @@ from tensordict import TensorDict
 
 from tissuerl.costs import total_error
 from tissuerl.models import TissueDynamics
-from tissuerl.planners import MOVES, CandidateRollout, RandomShooting, StepSchedule
+from tissuerl.planners import (
+    MOVES,
+    CandidateRollout,
+    RandomShooting,
+    StepSchedule,
+    best_prefix,
+)
 
 
 def _target(toy, scene, joint_moves, step):
@@ -214,3 +220,44 @@ def test_fast_path_follows_in_place_model_updates(scene):
     model.load_state_dict(TissueDynamics(seed=1).state_dict())
     model.fit_normalization(torch.randn(100, 16) * 20 + 200, torch.randn(100, 8))
     torch.testing.assert_close(rollout.prefix_costs(*args).clone(), fresh())
+
+
+def test_best_prefix_ties_go_to_the_shortest_prefix_then_the_lowest_candidate():
+    """Equal predicted costs: stop early, and pick candidates deterministically.
+
+    A planner that took the longest of equally good prefixes would report a longer ``h*`` and
+    keep the wrists moving (and the model extrapolating) for no predicted gain.
+    """
+    costs = torch.tensor(
+        [
+            [[5.0, 3.0, 4.0], [2.0, 9.0, 9.0]],  # h = 1
+            [[3.0, 6.0, 3.0], [2.0, 2.0, 9.0]],  # h = 2
+            [[3.0, 3.0, 8.0], [1.0, 9.0, 9.0]],  # h = 3
+        ]
+    )  # [H=3, B=2, N=3]: env 0 reaches 3.0 at h = 1, 2 and 3; env 1 is best at h = 3
+    h_index, cand, cost = best_prefix(costs)
+    assert h_index.tolist() == [0, 2]
+    assert cand.tolist() == [1, 0]
+    assert cost.tolist() == [3.0, 1.0]
+    # Ties between candidates at the chosen prefix go to the lowest index.
+    h_index, cand, _ = best_prefix(torch.tensor([[[7.0, 2.0, 2.0]], [[2.0, 2.0, 9.0]]]))
+    assert (h_index.item(), cand.item()) == (0, 1)
+
+
+def test_planner_stops_at_the_target_instead_of_idling_on(scene):
+    """A target one move away: ``h* = 1``, although longer prefixes (then stop) tie with it.
+
+    On this drift-free toy a plan that makes that move and then stops, or reaches the same
+    place by other moves, costs the same at every later prefix (gains in halves and whole
+    pixels keep float32 exact, so the ties are exact); the shortest must win: ``h* = 1``.
+    """
+    g = torch.Generator().manual_seed(0)
+    toy = LinearToy(torch.randint(-2, 3, (8, 4), generator=g) * 0.5)
+    target = _target(toy, scene, [(2, 4)], 5.0) + torch.tensor([0.25, -0.5])
+    args = (scene["tissue"][None], scene["robot"][None], target[None])
+    planner = RandomShooting(toy, num_candidates=4000, horizon=4, step_px=5.0, seed=0)
+    planner.plan(*args)
+    one_move = float(total_error(_target(toy, scene, [(2, 4)], 5.0), target))
+    assert planner.last_cost.item() == pytest.approx(one_move, abs=1e-4)
+    assert int(planner.last_horizon) == 1
+    assert planner.last_moves[0, 0].tolist() == [2, 4]
