@@ -110,9 +110,79 @@ def test_nothing_is_written_to_the_buffer_when_a_file_fails(scripted, tmp_path):
 
 def test_demonstration_repr_and_frames(scripted):
     demo = Demonstration(scripted.demonstration.path)
-    assert "12" not in repr(demo) or "frames" in repr(demo)
+    m = demo.metadata
+    text = repr(demo)
+    assert text.startswith("Demonstration(") and repr(str(demo.path)) in text
+    assert f"{m.num_frames} frames" in text and f"{m.width}x{m.height}" in text
+    assert f"{m.fps:g} fps" in text and "'scripted-sim'" in text
     frames = list(demo.frames())
     assert len(frames) == demo.metadata.num_frames == STEPS * FRAMES_PER_PERIOD + 1
     assert frames[0].shape == (demo.metadata.height, demo.metadata.width, 3)
     assert demo.metadata.source == "scripted-sim"
     assert demo.metadata.fps == FRAMES_PER_PERIOD / demo.metadata.control_period
+
+
+def _synthetic(path, tissue_frames, robot_frames=None):
+    """A demonstration drawn by the vision tests' renderer: one frame per control period."""
+    from tissuerl.demos import DemoRecorder
+    from tissuerl.vision import TrackerConfig
+    from tissuerl.vision.synthetic import render_scene
+
+    robot_frames = robot_frames or [SYNTH_ROBOT] * len(tissue_frames)
+    with DemoRecorder(
+        path,
+        fps=2.0,
+        control_period=0.5,
+        classes=TrackerConfig.for_counts(len(tissue_frames[0]), len(robot_frames[0])).classes,
+        layout={"tissue": tissue_frames[0], "robot": robot_frames[0]},
+        source="synthetic",
+    ) as rec:
+        for tissue, robot in zip(tissue_frames, robot_frames, strict=True):
+            rec.write(render_scene(tissue, robot))
+    return path
+
+
+SYNTH_TISSUE = np.array([[250.0, 200.0], [380.0, 200.0], [300.0, 330.0], [420.0, 380.0]])
+SYNTH_ROBOT = np.array([[200.0, 420.0], [450.0, 250.0]])
+
+
+def test_a_jump_no_marker_makes_in_a_frame_is_dropped_as_a_swap(tmp_path):
+    """One marker leaps 25 px in one frame, far from the others: with ``max_jump_px=20``
+    that is taken for a label swap and the transitions around it are dropped.
+
+    The leap stays inside the tracker's gate (30 px), so only the jump check can notice it.
+    Without that check a tracker that hands a label to another blob (or to a reflection)
+    yields transitions with a tissue velocity that never happened, and the model learns it.
+    The same video with ``max_jump_px=30`` keeps every transition, with the leap in it.
+    """
+    frames = [SYNTH_TISSUE.copy() for _ in range(11)]
+    for i in range(5, 11):
+        frames[i][0] += [25.0, 0.0]  # between frames 4 and 5
+    path = _synthetic(tmp_path / "jump.mkv", frames)
+    strict = load_demonstrations(path, max_jump_px=20.0, progress=False, verbose=False)
+    assert strict.dropped == {"swap": 2}  # transitions 4 (frames 4-5) and 5 (frames 5-6)
+    assert strict.kept == 8
+    velocity = strict.transitions["next", "tissue_px"] - strict.transitions["tissue_px"]
+    assert velocity.abs().max() < 0.5  # the leap is in no kept transition
+    loose = load_demonstrations(path, max_jump_px=30.0, progress=False, verbose=False)
+    assert loose.num_dropped == 0 and loose.kept == 10
+    leap = loose.transitions["next", "tissue_px"][4, 0] - loose.transitions["tissue_px"][4, 0]
+    np.testing.assert_allclose(leap.numpy(), [25.0, 0.0], atol=0.5)
+
+
+def test_files_with_different_point_counts_are_refused_by_name(tmp_path):
+    """Demonstrations of different tasks (4 vs 3 tissue points) cannot be mixed.
+
+    Without the check the user gets numpy's "all the input array dimensions ... must match"
+    from deep inside concatenation, naming no file, or a buffer of mixed shapes.
+    """
+    four = _synthetic(tmp_path / "four.mkv", [SYNTH_TISSUE] * 5)
+    three = _synthetic(tmp_path / "three.mkv", [SYNTH_TISSUE[:3]] * 5)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
+    with pytest.raises(DemoError, match="point counts 3 tissue / 2 robot") as err:
+        load_demonstrations([four, three], buffer, progress=False, verbose=False)
+    assert "three.mkv" in str(err.value) and "four.mkv" in str(err.value)
+    assert "one task" in str(err.value)
+    assert len(buffer) == 0
+    # Each file alone loads.
+    assert load_demonstrations(three, progress=False, verbose=False).kept == 4
