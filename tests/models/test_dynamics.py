@@ -89,7 +89,87 @@ def test_trainer_learns_and_generalises():
     assert r2_score(pred.detach(), held["next", "tissue_px"] - held["tissue_px"]) > 0.95
 
 
-def test_ensemble_mean_spread_and_fused_mean():
+def _affine_member(member: TissueDynamics, gain: torch.Tensor, drift: torch.Tensor) -> None:
+    """Makes a member without hidden layers the known map ``velocity = gain @ action + drift``."""
+    with torch.no_grad():
+        weight = torch.zeros(8, 16)
+        weight[:, 12:] = gain  # action columns; tissue and robot positions have no effect
+        member.net[0].weight.copy_(weight)
+        member.net[0].bias.copy_(drift)
+
+
+def test_ensemble_of_known_members_has_their_mean_and_sample_spread():
+    """Two members with known gains: mean and spread are the hand-computed values.
+
+    A wrong mean sends the planners after a model nobody trained; a wrong spread (a variance,
+    a population std, another axis) misreports how much the members disagree, which is what
+    users read as the model's uncertainty. The spread is the sample standard deviation over
+    members (``torch.std``'s default), so two members ``a``, ``b`` give ``|a - b| / sqrt(2)``.
+    """
+    ens = TissueDynamicsEnsemble(num_models=2, hidden_sizes=(), seed=0)
+    gain = torch.zeros(8, 4)
+    gain[0, 0] = 1.0  # tissue point 0's u follows wrist 0's u
+    drift = torch.zeros(8)
+    drift[1] = 2.0
+    _affine_member(ens.members[0], gain, drift)
+    _affine_member(ens.members[1], 3.0 * gain, -drift)
+    tissue, robot = torch.full((1, 4, 2), 250.0), torch.full((1, 2, 2), 200.0)
+    action = torch.tensor([[[4.0, 0.0], [0.0, 0.0]]])
+    mean, std = ens.velocity_stats(tissue, robot, action)
+    # member 0: point 0 moves (4, 2); member 1: (12, -2); every other coordinate is 0
+    expected_mean = torch.zeros(1, 4, 2)
+    expected_mean[0, 0] = torch.tensor([8.0, 0.0])
+    expected_std = torch.zeros(1, 4, 2)
+    expected_std[0, 0] = torch.tensor([8.0, 4.0]) / 2**0.5
+    torch.testing.assert_close(mean, expected_mean)
+    torch.testing.assert_close(std, expected_std)
+    torch.testing.assert_close(ens.velocity(tissue, robot, action), expected_mean)
+    td = TensorDict(tissue_px=tissue, robot_px=robot, action=action, batch_size=[1])
+    out = ens(td)
+    torch.testing.assert_close(out["next", "tissue_px"], tissue + expected_mean)
+    torch.testing.assert_close(out["next", "tissue_px_std"], expected_std)
+    # No hidden layer: the fused mean of affine maps is the affine map of the mean gains.
+    weights, biases, _ = ens.fused_layers()
+    assert len(weights) == 1
+    torch.testing.assert_close(weights[0][:, 12:], 2.0 * gain)
+    torch.testing.assert_close(biases[0], torch.zeros(8))
+
+
+def test_identical_members_agree_exactly_and_fuse_to_one_member():
+    """K copies of one trained model: the ensemble is that model, with zero spread.
+
+    Checks the fused block-diagonal layers (what the planners' fast path runs) against a
+    single member rather than against a re-derivation of the ensemble mean: a misplaced block
+    or a wrong output average makes the fast path plan with a different model than
+    ``velocity``.
+    """
+    data = _transitions(400, 3)
+    single = TissueDynamics(seed=0)
+    rb = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(400), generator=torch.Generator().manual_seed(1)
+    )
+    rb.extend(data)
+    DynamicsTrainer(single, rb).train(30)  # normalisers fitted, weights trained
+    ens = TissueDynamicsEnsemble(num_models=3, seed=5)
+    for member in ens.members:
+        member.load_state_dict(single.state_dict())
+    x = (data["tissue_px"][:10], data["robot_px"][:10], data["action"][:10])
+    mean, std = ens.velocity_stats(*x)
+    expected = single.velocity(*x).detach()
+    torch.testing.assert_close(mean.detach(), expected, rtol=1e-5, atol=1e-5)
+    assert torch.equal(std, torch.zeros_like(std))
+    weights, biases, _ = ens.fused_layers()
+    assert [w.shape for w in weights] == [(36, 16), (36, 36), (8, 36)]  # 3 members side by side
+    h = single.features(*x)
+    for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
+        h = h @ w.T + b
+        if i < len(weights) - 1:
+            h = torch.relu(h)
+    torch.testing.assert_close(h.view(10, 4, 2), expected, rtol=1e-4, atol=1e-4)
+
+
+def test_trained_members_disagree_and_the_fused_layers_match_velocity():
+    """Members initialised and trained apart disagree somewhere; fusing keeps their mean."""
     ens = TissueDynamicsEnsemble(num_models=3, seed=0)
     data = _transitions(400, 3)
     rb = TensorDictReplayBuffer(
@@ -99,10 +179,7 @@ def test_ensemble_mean_spread_and_fused_mean():
     DynamicsTrainer(ens, rb).train(50)
     x = (data["tissue_px"][:10], data["robot_px"][:10], data["action"][:10])
     mean, std = ens.velocity_stats(*x)
-    singles = torch.stack([m.velocity(*x) for m in ens.members])
-    torch.testing.assert_close(mean, singles.mean(0))
     assert (std > 0).all()
-    # Fused (block-diagonal) layers reproduce the ensemble mean exactly.
     weights, biases, _ = ens.fused_layers()
     h = ens.members[0].features(*x)
     for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
