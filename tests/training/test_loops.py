@@ -96,6 +96,66 @@ def test_resume_from_checkpoint_matches_an_uninterrupted_run(env, tmp_path):
         assert torch.equal(v, b.model.state_dict()[k]), k
 
 
+def _killed_mid_episode(env, tmp_path):
+    """A run checkpointed every 15 actions and killed at 20: the checkpoint is at 15, halfway
+    through the first 30-action episode. Returns the checkpoint file."""
+    killed = parts(env)
+    run_mbrl(
+        env, *killed, TINY, checkpointer=Checkpointer(tmp_path / "mid.pt", every=15), stop_after=20
+    )
+    return tmp_path / "mid.pt"
+
+
+def _resume(env, path):
+    resumed = parts(env)
+    actions, state = Checkpointer(path, every=15).load()
+    assert actions == 15
+    load_mbrl_state(state, *resumed)
+    run_mbrl(env, *resumed, TINY)
+    return resumed[0]
+
+
+def test_resume_from_a_mid_episode_checkpoint_restarts_that_episode_reproducibly(env, tmp_path):
+    """Killed mid-episode, a resumed run restarts the interrupted episode from a reset, and
+    two resumes from one checkpoint are identical.
+
+    The checkpoint holds the learner, the explorer and the planner's generator, not the
+    simulated tissue (nor, in general, a robot's), so ``run_mbrl`` cannot continue the
+    episode where it stopped: it resets the tissue and explores the rest of the episode's
+    actions from rest. A resume that silently continued from whatever state the env was left
+    in would depend on what happened after the checkpoint (here: five more actions), and two
+    resumes would differ.
+    """
+    path = _killed_mid_episode(env, tmp_path)
+    a, b = _resume(env, path), _resume(env, path)
+    assert (a.actions, a.train_steps, len(a.buffers.explore)) == (60, 41, 60)
+    assert (a.buffers.explore[:60] == b.buffers.explore[:60]).all()
+    for k, v in a.model.state_dict().items():
+        assert torch.equal(v, b.model.state_dict()[k]), k
+    data = a.buffers.explore[:60]
+    # experience 15 (the first after the resume) starts from rest, like experiences 0 and 30
+    torch.testing.assert_close(data["tissue_px"][15], data["tissue_px"][0], atol=1e-3, rtol=0)
+    torch.testing.assert_close(data["tissue_px"][30], data["tissue_px"][0], atol=1e-3, rtol=0)
+    assert not torch.allclose(data["tissue_px"][14], data["tissue_px"][0], atol=1e-3)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="by design: the checkpoint holds no env state, so run_mbrl restarts the episode "
+    "interrupted at a mid-episode checkpoint from a reset (see run_mbrl's 'Resuming')",
+)
+def test_resume_from_a_mid_episode_checkpoint_matches_an_uninterrupted_run(env, tmp_path):
+    """The bitwise guarantee of episode-boundary checkpoints does not extend mid-episode.
+
+    Strict: if checkpoints learn to carry the env's state (tissue, step count, target), this
+    starts passing and the mark must go, making the guarantee a tested one.
+    """
+    full = parts(env)
+    run_mbrl(env, *full, TINY)
+    resumed = _resume(env, _killed_mid_episode(env, tmp_path))
+    assert (full[0].buffers.explore[:60] == resumed.buffers.explore[:60]).all()
+
+
 def test_control_stops_envs_at_the_threshold_and_learns_only_from_active_ones():
     benv = TissueEnv(batch_size=[2], seed=5)
     model, buffers = make_learner_parts(benv.num_points, benv.num_arms, seed=0)
