@@ -1,9 +1,11 @@
 """Shared test settings and fixtures: headless rendering, small thread pools on this 2-core
-machine, and scripted demonstrations recorded once per test session."""
+machine, scripted demonstrations recorded once per test session, and, under ``CI=true``,
+ROS tests that fail instead of skipping when ROS is missing."""
 
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -12,6 +14,76 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 
 torch.set_num_threads(1)
+
+#: Python modules of Debian's ROS 1 packages that the ROS tests import or skip without.
+ROS_MODULES = (
+    "rospy",
+    "rosmaster",
+    "rosgraph",
+    "roslib",
+    "rosbag",
+    "genpy",
+    "genmsg",
+    "std_msgs",
+    "sensor_msgs",
+    "geometry_msgs",
+    "cv_bridge",
+)
+# A module name in a skip reason, also as its Debian package spells it (python3-sensor-msgs).
+_ROS_REASON = re.compile(
+    r"\bROS\b|(?<![A-Za-z0-9])(?:"
+    + "|".join(name.replace("_", "[-_]") for name in ROS_MODULES)
+    + r")(?![A-Za-z0-9])"
+)
+
+
+def _skip_reason(report: pytest.CollectReport | pytest.TestReport) -> str:
+    longrepr = report.longrepr
+    if isinstance(longrepr, tuple) and len(longrepr) == 3:  # (path, line, "Skipped: why")
+        return str(longrepr[2])
+    return str(longrepr)
+
+
+def _names_ros(reason: str) -> bool:
+    """Whether a skip's reason is missing ROS (``python3-sensor-msgs`` names sensor_msgs)."""
+    return bool(_ROS_REASON.search(reason))
+
+
+def _ci() -> bool:
+    return os.environ.get("CI") == "true"
+
+
+def _fail_instead(report, what: str, reason: str) -> None:
+    report.outcome = "failed"
+    report.longrepr = (
+        f"CI=true: {what} would have been skipped ({reason}). In CI a missing ROS must fail "
+        "the run, not hide ~50 tests: install Debian's ROS 1 packages (python3-rospy, "
+        "python3-rosmaster, python3-genpy, python3-sensor-msgs) into the venv's view "
+        "(a venv made with --system-site-packages), or deselect them with -m 'not ros'."
+    )
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    """Under ``CI=true``, a skip of a ``ros``-marked test (or one for want of ROS) fails."""
+    outcome = yield
+    report = outcome.get_result()
+    if not (_ci() and report.skipped) or hasattr(report, "wasxfail"):
+        return
+    reason = _skip_reason(report)
+    if item.get_closest_marker("ros") is not None or _names_ros(reason):
+        _fail_instead(report, f"the ROS test {item.nodeid}", reason)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector):
+    """Under ``CI=true``, a test module skipped at import for want of ROS is an error."""
+    outcome = yield
+    report = outcome.get_result()
+    if _ci() and report.skipped:
+        reason = _skip_reason(report)
+        if _names_ros(reason):
+            _fail_instead(report, f"the ROS test module {collector.nodeid}", reason)
 
 
 @pytest.fixture(scope="session")
