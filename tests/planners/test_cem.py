@@ -31,20 +31,26 @@ def test_cem_beats_random_shooting_at_equal_evaluations(toy, scene):
     assert cem.last_cost.mean() < 0.7 * rs.last_cost.mean()
 
 
-def test_cem_warm_start_and_seed(toy, scene):
+def test_cem_is_seeded_and_reset_forgets_the_warm_start(toy, scene):
+    """Same seed, same plan; ``reset`` drops the distribution a warm start would reuse.
+
+    (What the warm start does is checked below against a closed loop and the documented
+    shift; from an unchanged state the shifted plan is no guarantee of a lower cost.)
+    """
     target = _far_targets(toy, scene, 4, 1, seed=1)
     args = (scene["tissue"][None], scene["robot"][None], target)
     a = CEM(toy.as_dynamics(), num_candidates=100, iterations=3, horizon=4, step_px=5.0, seed=3)
     b = CEM(toy.as_dynamics(), num_candidates=100, iterations=3, horizon=4, step_px=5.0, seed=3)
     torch.testing.assert_close(a.plan(*args), b.plan(*args))
-    first_cost = a.last_cost.clone()
-    # Second call from the same state: the shifted previous plan is a candidate, and its
-    # (h* - 1)-step tail reaches the same place, so the cost cannot get worse.
-    a.plan(*args)
-    assert a.last_cost <= first_cost + 1e-4
+    torch.testing.assert_close(a.probs, b.probs)
     assert a.probs.shape == (1, 4, 2, 5)
     a.reset()
     assert a.probs is None
+    # After a reset and a reseed, a planner repeats its first call exactly.
+    a.manual_seed(3)
+    c = CEM(toy.as_dynamics(), num_candidates=100, iterations=3, horizon=4, step_px=5.0, seed=3)
+    torch.testing.assert_close(a.plan(*args), c.plan(*args))
+    torch.testing.assert_close(a.last_cost, c.last_cost)
 
 
 def test_gaussian_cem_approaches_least_squares_optimum(scene):
@@ -256,3 +262,28 @@ def test_gaussian_cem_needs_two_elites_for_a_spread(toy):
     """
     with pytest.raises(ValueError, match="num_elites >= 2"):
         GaussianCEM(toy.as_dynamics(), num_candidates=10, num_elites=1)
+
+
+@pytest.mark.parametrize("kind", ["random", "cem", "gaussian"])
+def test_when_no_prefix_predicts_better_every_planner_takes_the_shortest(toy, kind):
+    """A cost that ties everywhere (here: no plan changes it) gives ``h* = 1`` in every env.
+
+    Ties go to the shortest prefix: a planner that broke them toward the longest would
+    report ``h* = H`` and commit to moves that predict no gain (CEM and GaussianCEM score
+    candidates with their own prefix minimum, so each is checked, not only ``best_prefix``).
+    """
+
+    def flat(tissue, target):  # the same cost for every state: every prefix ties
+        return torch.zeros(tissue.shape[:-2], device=tissue.device)
+
+    common = dict(num_candidates=64, horizon=5, cost_fn=flat, seed=0)
+    if kind == "random":
+        planner = RandomShooting(toy.as_dynamics(), step_px=5.0, **common)
+    elif kind == "cem":
+        planner = CEM(toy.as_dynamics(), num_elites=8, step_px=5.0, **common)
+    else:
+        planner = GaussianCEM(toy.as_dynamics(), num_elites=8, max_step_px=5.0, **common)
+    target = _batch_targets(toy, 3, 5, seed=0)
+    planner.plan(TISSUE.expand(3, 4, 2), ROBOT.expand(3, 2, 2), target)
+    assert planner.last_horizon.tolist() == [1, 1, 1]
+    assert planner.last_cost.tolist() == [0.0, 0.0, 0.0]
