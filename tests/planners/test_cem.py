@@ -46,11 +46,15 @@ def test_cem_is_seeded_and_reset_forgets_the_warm_start(toy, scene):
     assert a.probs.shape == (1, 4, 2, 5)
     a.reset()
     assert a.probs is None
-    # After a reset and a reseed, a planner repeats its first call exactly.
-    a.manual_seed(3)
-    c = CEM(toy.as_dynamics(), num_candidates=100, iterations=3, horizon=4, step_px=5.0, seed=3)
-    torch.testing.assert_close(a.plan(*args), c.plan(*args))
-    torch.testing.assert_close(a.last_cost, c.last_cost)
+    # After a reseed (which resets), a planner repeats its first call exactly: no candidate of
+    # the previous episode leaks in (few candidates, so each one shows in the elites).
+    small = dict(num_candidates=4, num_elites=2, iterations=1, horizon=4, step_px=5.0, seed=3)
+    d, c = CEM(toy.as_dynamics(), **small), CEM(toy.as_dynamics(), **small)
+    d.plan(*args)
+    d.plan(*args)
+    d.manual_seed(3)
+    torch.testing.assert_close(d.plan(*args), c.plan(*args))
+    torch.testing.assert_close(d.probs, c.probs)
 
 
 def test_gaussian_cem_approaches_least_squares_optimum(scene):
