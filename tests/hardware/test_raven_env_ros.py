@@ -50,10 +50,12 @@ def test_check_env_specs_against_the_fake_raven(raven_env) -> None:
     check_env_specs(env)
 
 
-def test_specs_equal_the_simulated_env(raven_env) -> None:
+def test_specs_equal_the_simulated_env_seen_through_its_camera(raven_env) -> None:
+    """One contract: the robot's specs are the simulator's with vision (both from TaskEnv),
+    so a model, planner or buffer built against one runs on the other."""
     envs = pytest.importorskip("tissuerl.envs")
     env, _, _ = raven_env
-    sim = envs.TissueEnv(from_pixels=True, seed=0)
+    sim = envs.TissueEnv(obs_source="vision", seed=0)
     try:
         assert env.observation_spec == sim.observation_spec
         assert env.action_spec == sim.action_spec
