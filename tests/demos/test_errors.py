@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from tissuerl.demos import DemoError, DemoRecorder, load_demonstrations, sidecar_path
+from tissuerl.demos.metadata import UnverifiedDemoWarning
 from tissuerl.vision import TrackerConfig
 
 
@@ -20,6 +22,15 @@ def _edit_sidecar(path, **changes):
     side = sidecar_path(path)
     d = json.loads(side.read_text())
     d.update(changes)
+    side.write_text(json.dumps(d))
+
+
+def _make_legacy(path):
+    """Turns a sidecar into one written before checksums (format 1)."""
+    side = sidecar_path(path)
+    d = json.loads(side.read_text())
+    del d["file_bytes"], d["checksums"]
+    d["format_version"] = 1
     side.write_text(json.dumps(d))
 
 
@@ -43,11 +54,18 @@ def test_unreadable_video(demo_copy):
     assert str(demo_copy) in str(err.value)
 
 
-def test_truncated_video(demo_copy):
+@pytest.mark.parametrize("legacy", [False, True])
+def test_truncated_video(demo_copy, legacy):
+    # With checksums the file size gives it away before decoding; without, the frame count.
+    if legacy:
+        _make_legacy(demo_copy)
     data = demo_copy.read_bytes()
     demo_copy.write_bytes(data[: len(data) // 2])
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
-    with pytest.raises(DemoError, match="truncated") as err:
+    with (
+        pytest.warns(UnverifiedDemoWarning) if legacy else contextlib.nullcontext(),
+        pytest.raises(DemoError, match="decoded 12 of" if legacy else "truncated") as err,
+    ):
         _load(demo_copy, buffer=buffer)
     assert str(demo_copy) in str(err.value)
     assert len(buffer) == 0
@@ -65,20 +83,31 @@ def test_video_shorter_than_two_control_periods(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("changes", "match"),
+    ("changes", "match", "legacy"),
     [
-        ({"width": 640}, "the video is 644x482 but its sidecar says 640x482"),
-        ({"height": 480}, "sidecar says 644x480"),
-        ({"fps": 30.0}, "runs at 4 fps but its sidecar says 30 fps"),
-        ({"num_frames": 100}, "decoded 25 of the sidecar's 100 frames"),
-        ({"num_frames": 10}, "more frames than the sidecar's 10"),
-        ({"fps": "fast"}, "unreadable sidecar"),
+        ({"width": 640}, "the video is 644x482 but its sidecar says 640x482", False),
+        ({"height": 480}, "sidecar says 644x480", False),
+        ({"fps": 30.0}, "runs at 4 fps but its sidecar says 30 fps", False),
+        (
+            {"num_frames": 100},
+            "'checksums.frames': expected one checksum per frame \\(100\\)",
+            False,
+        ),
+        # Without checksums to count, the decoded frames are counted against num_frames.
+        ({"num_frames": 100}, "decoded 25 of the sidecar's 100 frames", True),
+        ({"num_frames": 10}, "more frames than the sidecar's 10", True),
+        ({"fps": "fast"}, "malformed sidecar: field 'fps': expected a number", False),
     ],
 )
-def test_sidecar_that_disagrees_with_the_video(demo_copy, changes, match):
+def test_sidecar_that_disagrees_with_the_video(demo_copy, changes, match, legacy):
+    if legacy:
+        _make_legacy(demo_copy)
     _edit_sidecar(demo_copy, **changes)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(100))
-    with pytest.raises(DemoError, match=match) as err:
+    with (
+        pytest.warns(UnverifiedDemoWarning) if legacy else contextlib.nullcontext(),
+        pytest.raises(DemoError, match=match) as err,
+    ):
         _load(demo_copy, buffer=buffer)
     assert "demo.mkv" in str(err.value)
     assert len(buffer) == 0

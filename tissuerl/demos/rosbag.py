@@ -6,17 +6,33 @@ the same content as a video's) for what the bag does not say: the control period
 classes, first-frame layout and targets; :func:`write_sidecar_for_bag` makes one for a bag
 recorded on the robot. The frame rate is taken from the message timestamps, which must be
 evenly spaced.
+
+Integrity: the ROS 1 bag format (v2.0) has no checksums of its own; ``rosbags`` checks only
+its structure (header, record op codes, chunk and index records), and a flipped bit inside an
+image's data passes it. So the sidecar seals the bag as the video's sidecar seals a video:
+the bag's size in bytes and a checksum of every image's decoded pixels, written by
+:func:`write_sidecar_for_bag` (or carried over from the video by :func:`demo_to_bag`) and
+verified on reading, with the image count and rate. A bag can only be sealed once it exists:
+damage done before its sidecar was written (on the robot's disk, in transfer before sealing)
+cannot be told from the scene.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tissuerl.demos.metadata import DemoError, DemoMetadata, sidecar_path
+from tissuerl.demos.metadata import (
+    DemoError,
+    DemoMetadata,
+    UnverifiedDemoWarning,
+    frame_checksum,
+    sidecar_path,
+)
 from tissuerl.vision.segmentation import check_frame
 
 __all__ = ["BagDemonstration", "demo_to_bag", "write_bag", "write_sidecar_for_bag"]
@@ -80,19 +96,64 @@ def write_bag(
     return count
 
 
-def write_sidecar_for_bag(path: str | Path, metadata: DemoMetadata) -> Path:
-    """Writes the sidecar of a bag (``path + ".json"``); fps and size must match the bag."""
-    return metadata.write(sidecar_path(path))
+def write_sidecar_for_bag(
+    path: str | Path, metadata: DemoMetadata, *, topic: str | None = None
+) -> Path:
+    """Writes the sidecar of a bag (``path + ".json"``), sealing the bag as it is now.
+
+    The sidecar records the bag's size and the checksum of every image on the topic (and
+    the topic in ``extra["topic"]``), so later damage is caught on loading. If ``metadata``
+    already holds checksums (a bag made from a verified video), the bag's images are checked
+    against them instead of trusted.
+
+    Args:
+        path: The ``.bag`` file.
+        metadata: Everything the bag does not say; ``fps``, ``width``, ``height`` and
+            ``num_frames`` must match the bag.
+        topic: The image topic; default: ``metadata.extra["topic"]``, else the bag's only
+            image topic.
+
+    Returns:
+        The sidecar's path.
+
+    Raises:
+        DemoError: the bag is unreadable or disagrees with ``metadata``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DemoError(path, "no such file")
+    size = path.stat().st_size
+    if metadata.verifiable:
+        metadata = metadata.with_(file_bytes=size)
+    bag = BagDemonstration(path, topic=topic, metadata=metadata)
+    if metadata.verifiable:
+        sums = metadata.frame_checksums
+        for _ in bag.frames():  # raises at the first image that differs
+            pass
+    else:
+        with warnings.catch_warnings():  # what is being sealed is unverified by definition
+            warnings.simplefilter("ignore", UnverifiedDemoWarning)
+            sums = tuple(frame_checksum(image) for image in bag.frames())
+    extra = {**metadata.extra, "topic": bag.topic}
+    sealed = metadata.with_(file_bytes=size, frame_checksums=sums, extra=extra)
+    return sealed.write(sidecar_path(path))
 
 
 def demo_to_bag(video: str | Path, bag: str | Path, *, topic: str = DEFAULT_TOPIC) -> Path:
-    """Converts a video demonstration into a bag demonstration (bag plus sidecar)."""
+    """Converts a video demonstration into a bag demonstration (bag plus sidecar).
+
+    The video's frames are verified as they are read, and the bag's sidecar carries their
+    checksums over (a video without checksums gives a bag without them, with a warning).
+    """
     from tissuerl.demos.video import Demonstration
 
     demo = Demonstration(video)
     write_bag(bag, demo.frames(), demo.metadata.fps, topic=topic)
     meta = demo.metadata.with_(extra={**demo.metadata.extra, "topic": topic, "from": str(video)})
-    write_sidecar_for_bag(bag, meta)
+    if meta.verifiable:
+        write_sidecar_for_bag(bag, meta, topic=topic)
+    else:
+        meta.write(sidecar_path(bag))  # nothing verified to seal it with
     return Path(bag)
 
 
@@ -103,24 +164,33 @@ class BagDemonstration:
         path: The ``.bag`` file.
         topic: The image topic; default: the sidecar's ``extra["topic"]``, else the only
             ``sensor_msgs/Image`` topic in the bag.
+        metadata: The sidecar's content; read from disk when None.
 
     Raises:
         DemoError: the bag or its sidecar is missing or unreadable, the topic is absent, or
-            the bag disagrees with the sidecar (frame count, size, frame rate).
+            the bag disagrees with the sidecar (file size, image count, size, frame rate;
+            while reading :meth:`frames`, an image's checksum).
 
     Examples:
         >>> demo = BagDemonstration("run.bag")  # doctest: +SKIP
         >>> frames = list(demo.frames())  # doctest: +SKIP
     """
 
-    def __init__(self, path: str | Path, *, topic: str | None = None) -> None:
+    def __init__(
+        self, path: str | Path, *, topic: str | None = None, metadata: DemoMetadata | None = None
+    ) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise DemoError(self.path, "no such file")
-        self.metadata = DemoMetadata.read(sidecar_path(self.path), video=self.path)
+        self.metadata = (
+            metadata
+            if metadata is not None
+            else DemoMetadata.read(sidecar_path(self.path), video=self.path)
+        )
         self.topic = topic or self.metadata.extra.get("topic")
         self._stamps = self._index()
         self.check()
+        self._check_size()
 
     def _reader(self) -> Any:
         from rosbags.rosbag1 import Reader
@@ -154,7 +224,25 @@ class BagDemonstration:
         except DemoError:
             raise
         except Exception as exc:  # rosbags raises its own ReaderError and struct errors
-            raise DemoError(self.path, f"unreadable bag ({type(exc).__name__}: {exc})") from exc
+            size = self._size_problem()  # the likely cause, where it is one
+            raise DemoError(
+                self.path,
+                f"unreadable bag ({type(exc).__name__}: {exc})" + (f"; {size}" if size else ""),
+            ) from exc
+
+    def _size_problem(self) -> str | None:
+        size = self.path.stat().st_size
+        if self.metadata.verifiable and size != self.metadata.file_bytes:
+            return (
+                f"the file is {size} bytes but was recorded as {self.metadata.file_bytes} "
+                "(truncated, or data appended): copy it again from the original"
+            )
+        return None
+
+    def _check_size(self) -> None:
+        problem = self._size_problem()
+        if problem:
+            raise DemoError(self.path, problem)
 
     def check(self) -> None:
         """Checks frame count and rate against the sidecar (sizes are checked per frame)."""
@@ -184,18 +272,46 @@ class BagDemonstration:
 
         store = _typestore()
         m = self.metadata
+        sums = m.frame_checksums
+        if sums is None:
+            warnings.warn(
+                f"{self.path}: its sidecar has no image checksums (format 1), so damage to "
+                "the bag cannot be detected; seal it with write_sidecar_for_bag",
+                UnverifiedDemoWarning,
+                stacklevel=2,
+            )
+        i = -1
         with self._reader() as reader:
             conns = self._connections(reader)
-            for i, (conn, _, raw) in enumerate(reader.messages(connections=conns)):
-                msg = store.deserialize_ros1(raw, conn.msgtype)
+            messages = reader.messages(connections=conns)
+            while True:
                 try:
+                    conn, _, raw = next(messages)
+                    msg = store.deserialize_ros1(raw, conn.msgtype)
+                    i += 1
                     image = decode_image(msg)
+                except StopIteration:
+                    break
                 except ImageEncodingError as exc:
                     raise DemoError(self.path, f"image {i}: {exc}") from exc
+                except Exception as exc:  # rosbags' ReaderError, struct and index errors
+                    raise DemoError(
+                        self.path, f"unreadable bag after image {i} ({type(exc).__name__}: {exc})"
+                    ) from exc
                 if image.shape[:2] != (m.height, m.width):
                     raise DemoError(
                         self.path,
                         f"image {i} is {image.shape[1]}x{image.shape[0]}, the sidecar says "
                         f"{m.width}x{m.height}",
                     )
+                if sums is not None and (i >= len(sums) or frame_checksum(image) != sums[i]):
+                    raise DemoError(
+                        self.path,
+                        f"damaged bag: image {i} (of {m.num_frames}) does not match its "
+                        "recorded checksum; copy the file again from the original",
+                    )
                 yield image
+        if i + 1 != m.num_frames:
+            raise DemoError(
+                self.path, f"read {i + 1} images on {self.topic}, the sidecar says {m.num_frames}"
+            )

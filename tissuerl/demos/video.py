@@ -4,12 +4,22 @@ The codec is FFV1 in Matroska (``.mkv``): of what the FFmpeg bundled with OpenCV
 FFV1, HuffYUV and PNG-in-AVI decode bit-exactly (checked in ``tests/demos``); FFV1 gives the
 smallest files. Exact pixels matter: a lossy codec (MJPEG, MPEG-4) bleeds marker colours into
 the background and moves centroids by tenths of a pixel.
+
+Integrity: the sidecar holds the file's size and a checksum of every frame's decoded pixels
+(:func:`~tissuerl.demos.metadata.frame_checksum`); reading verifies both. That is needed
+because FFmpeg does not fail on a damaged FFV1 stream: a flipped bit in a frame prints
+``slice CRC mismatch`` on stderr and the frame decodes anyway, with altered pixels (and,
+since frames share the range coder's state within a group of pictures, altered pixels in the
+frames after it); a truncated file decodes its whole frames and stops without an error; bytes
+appended after the last cluster are ignored. None of these hang (checked in ``tests/demos``),
+and the capture is opened with read timeouts all the same.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -18,7 +28,13 @@ import cv2
 import numpy as np
 
 import tissuerl
-from tissuerl.demos.metadata import DemoError, DemoMetadata, sidecar_path
+from tissuerl.demos.metadata import (
+    DemoError,
+    DemoMetadata,
+    UnverifiedDemoWarning,
+    frame_checksum,
+    sidecar_path,
+)
 from tissuerl.vision.config import ColorClass
 from tissuerl.vision.segmentation import check_frame
 from tissuerl.vision.sources import FrameSource
@@ -27,14 +43,18 @@ __all__ = ["DEFAULT_SUFFIX", "DemoRecorder", "Demonstration", "record_source"]
 
 DEFAULT_SUFFIX = ".mkv"
 _FOURCC = "FFV1"
+# OpenCV's FFmpeg interrupt callback: a read that blocks longer than this fails instead.
+_TIMEOUT_MS = 30_000
 
 
 class DemoRecorder:
     """Writes frames to a demonstration video and, on success, its sidecar.
 
     Frames go to a temporary file in a hidden ``.recording/`` folder beside ``path``;
-    :meth:`close` moves it into place and writes the sidecar last, so a crash or an exception
-    inside ``with`` leaves no demonstration behind, never a half-written one.
+    :meth:`close` reads the video back, checks every frame against the checksum taken as it
+    was written (so an FFmpeg build that is not lossless fails here, not at training time),
+    moves it into place and writes the sidecar last, so a crash or an exception inside
+    ``with`` leaves no demonstration behind, never a half-written one.
 
     Args:
         path: The video file to make (``.mkv``).
@@ -87,6 +107,7 @@ class DemoRecorder:
         self._partial = self.path.parent / ".recording" / self.path.name
         self._writer: cv2.VideoWriter | None = None
         self._size: tuple[int, int] | None = None
+        self._checksums: list[str] = []
         self.frames_written = 0
         self.demonstration: Demonstration | None = None
 
@@ -106,10 +127,15 @@ class DemoRecorder:
         elif size != self._size:
             raise ValueError(f"frame size {size} differs from the recording's {self._size}")
         self._writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+        self._checksums.append(frame_checksum(frame))
         self.frames_written += 1
 
     def close(self) -> Demonstration:
-        """Finishes the video, writes the sidecar and returns the demonstration."""
+        """Finishes and verifies the video, writes the sidecar and returns the demonstration.
+
+        Raises:
+            DemoError: the video does not read back as written (nothing is left behind).
+        """
         if self.demonstration is not None:
             return self.demonstration
         if self._writer is None:
@@ -120,8 +146,20 @@ class DemoRecorder:
             width=self._size[0],
             height=self._size[1],
             num_frames=self.frames_written,
+            file_bytes=self._partial.stat().st_size,
+            frame_checksums=tuple(self._checksums),
             **self._meta_args,
         )
+        try:
+            for _ in Demonstration(self._partial, meta).frames():
+                pass
+        except DemoError as exc:
+            self.abort()
+            raise DemoError(
+                self.path,
+                f"the recording does not read back as written ({exc.problem}); this "
+                "OpenCV/FFmpeg build does not store FFV1 losslessly",
+            ) from exc
         os.replace(self._partial, self.path)
         self._remove_folder()
         meta.write(sidecar_path(self.path))
@@ -225,7 +263,13 @@ class Demonstration:
         )
 
     def _open(self) -> cv2.VideoCapture:
-        cap = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG)
+        timeouts = [
+            cv2.CAP_PROP_OPEN_TIMEOUT_MSEC,
+            _TIMEOUT_MS,
+            cv2.CAP_PROP_READ_TIMEOUT_MSEC,
+            _TIMEOUT_MS,
+        ]
+        cap = cv2.VideoCapture(str(self.path), cv2.CAP_FFMPEG, timeouts)
         if not cap.isOpened():
             cap.release()
             raise DemoError(self.path, "unreadable video: OpenCV's FFmpeg cannot open it")
@@ -255,13 +299,36 @@ class Demonstration:
             )
 
     def frames(self) -> Iterator[np.ndarray]:
-        """Decodes the frames as HxWx3 uint8 RGB, after :meth:`check`.
+        """Decodes the frames as HxWx3 uint8 RGB, verified, after :meth:`check`.
+
+        The file's size is checked before decoding and every frame's checksum as it is
+        decoded; a sidecar without checksums (format 1) gives an
+        :class:`~tissuerl.demos.metadata.UnverifiedDemoWarning` instead.
 
         Raises:
-            DemoError: the video is unreadable, disagrees with the sidecar, or ends before
-                the sidecar's ``num_frames`` (a truncated file).
+            DemoError: the video is unreadable, disagrees with the sidecar, has been
+                truncated or appended to, holds more or fewer frames than the sidecar's
+                ``num_frames``, or a frame's pixels differ from their checksum (the message
+                names the first bad frame).
         """
         self.check()
+        m = self.metadata
+        sums = m.frame_checksums
+        if sums is None:
+            warnings.warn(
+                f"{self.path}: recorded without frame checksums (sidecar format 1), so damage "
+                "to it cannot be detected; re-record it to protect it",
+                UnverifiedDemoWarning,
+                stacklevel=2,
+            )
+        else:
+            size = self.path.stat().st_size
+            if size != m.file_bytes:
+                raise DemoError(
+                    self.path,
+                    f"the file is {size} bytes but was recorded as {m.file_bytes} (truncated, "
+                    "or data appended): copy it again from the original",
+                )
         cap = self._open()
         count = 0
         try:
@@ -269,19 +336,24 @@ class Demonstration:
                 ok, bgr = cap.read()
                 if not ok or bgr is None:
                     break
-                count += 1
-                if count > self.metadata.num_frames:
+                if count >= m.num_frames:
+                    raise DemoError(
+                        self.path, f"the video holds more frames than the sidecar's {m.num_frames}"
+                    )
+                rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                if sums is not None and frame_checksum(rgb) != sums[count]:
                     raise DemoError(
                         self.path,
-                        "the video holds more frames than the sidecar's "
-                        f"{self.metadata.num_frames}",
+                        f"damaged video: frame {count} (of {m.num_frames}) does not match its "
+                        "recorded checksum; copy the file again from the original",
                     )
-                yield cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                count += 1
+                yield rgb
         finally:
             cap.release()
-        if count < self.metadata.num_frames:
+        if count < m.num_frames:
             raise DemoError(
                 self.path,
                 f"truncated or corrupt video: decoded {count} of the sidecar's "
-                f"{self.metadata.num_frames} frames",
+                f"{m.num_frames} frames",
             )
