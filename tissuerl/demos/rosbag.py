@@ -307,8 +307,9 @@ class BagDemonstration:
                 if sums is not None and (i >= len(sums) or frame_checksum(image) != sums[i]):
                     raise DemoError(
                         self.path,
-                        f"damaged bag: image {i} (of {m.num_frames}) does not match its "
-                        "recorded checksum; copy the file again from the original",
+                        f"damaged bag or sidecar: image {i} (of {m.num_frames}) does not match "
+                        f"its checksum in {sidecar_path(self.path).name}; copy both files again "
+                        "from the original",
                     )
                 yield image
         if i + 1 != m.num_frames:

@@ -344,8 +344,9 @@ class Demonstration:
                 if sums is not None and frame_checksum(rgb) != sums[count]:
                     raise DemoError(
                         self.path,
-                        f"damaged video: frame {count} (of {m.num_frames}) does not match its "
-                        "recorded checksum; copy the file again from the original",
+                        f"damaged video or sidecar: frame {count} (of {m.num_frames}) does not "
+                        f"match its checksum in {sidecar_path(self.path).name}; copy both files "
+                        "again from the original",
                     )
                 count += 1
                 yield rgb
