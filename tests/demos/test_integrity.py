@@ -101,6 +101,14 @@ def _copy(src: Path, dst_dir: Path, name: str = "demo.mkv") -> Path:
     return dst
 
 
+def _undamaged_twin(path: Path) -> Path:
+    """An intact copy loaded before the damaged one: its transitions must not get through."""
+    twin = path.with_name("good" + path.suffix)
+    shutil.copy(path, twin)
+    shutil.copy(sidecar_path(path), sidecar_path(twin))
+    return twin
+
+
 def _buffer(seed_td) -> TensorDictReplayBuffer:
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(1000))
     buffer.extend(seed_td.clone())
@@ -239,6 +247,7 @@ def _run_cases(
     """
     seed_td = _load(path).transitions
     buffer = _buffer(seed_td)
+    good = _undamaged_twin(path)
     counts: Counter[str] = Counter()
 
     @_settings(max_examples=examples)
@@ -249,16 +258,17 @@ def _run_cases(
         write(path, content)
         with _watchdog():
             try:
-                _load(path, buffer)
+                _load([good, path], buffer)
             except DemoError as err:
                 assert err.path in (path, sidecar_path(path)), err
                 _assert_unchanged(buffer, seed_td)
                 counts[f"{kind} rejected"] += 1
                 counts["rejected"] += 1
                 return
-            assert equivalent(), f"{kind} damage accepted"
+            ok = equivalent()
+            buffer = _buffer(seed_td)  # extended, rightly or not: start the next case clean
+            assert ok, f"{kind} damage accepted"
         counts[f"{kind} equivalent"] += 1
-        buffer = _buffer(seed_td)  # it was rightly extended
 
     case()
     return counts
@@ -462,6 +472,7 @@ def test_damaged_sidecars_are_never_accepted(recorded, tmp_path):
     side = sidecar_path(path)
     seed_td = _load(path).transitions
     buffer = _buffer(seed_td)
+    good = _undamaged_twin(path)
     counts: Counter[str] = Counter()
 
     @_settings(max_examples=EXAMPLES)
@@ -470,7 +481,7 @@ def test_damaged_sidecars_are_never_accepted(recorded, tmp_path):
         kind, content, named = damage
         side.write_bytes(content)
         with _watchdog(), pytest.raises(DemoError) as err:
-            _load(path, buffer)
+            _load([good, path], buffer)
         assert err.value.path in (path, side), err.value
         assert named in str(err.value), f"{kind}: {err.value} does not name {named}"
         _assert_unchanged(buffer, seed_td)
