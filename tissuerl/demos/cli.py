@@ -38,14 +38,14 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _teleop(args: argparse.Namespace) -> int:
+    # Any MUJOCO_GL works: MuJoCo renders offscreen and the window is a software surface
+    # (see tissuerl.demos.teleop).
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-    if os.environ.get("SDL_VIDEODRIVER") != "dummy" and os.environ.get("DISPLAY"):
-        # On an X display MuJoCo's default EGL rendering clashes with SDL's window (X
-        # BadAccess in GLXMakeCurrent); GLFW shares the display with it.
-        os.environ.setdefault("MUJOCO_GL", "glfw")
-    import pygame
-
-    from tissuerl.demos.teleop import TeleopSession
+    try:
+        import pygame
+    except ImportError:
+        return _fail("teleoperation needs pygame: pip install pygame")
+    from tissuerl.demos.teleop import NoDisplayError, TeleopSession
 
     try:
         session = TeleopSession(
@@ -54,17 +54,23 @@ def _teleop(args: argparse.Namespace) -> int:
             step_px=args.step_px,
             frames_per_period=args.frames_per_period,
         )
+    except NoDisplayError as exc:
+        return _fail(str(exc))
     except pygame.error as exc:
-        print(
-            f"tissuerl-demo: error: cannot open a window ({exc}); run it on a desktop, or "
-            "under xvfb-run to try it headless",
-            file=sys.stderr,
-        )
-        return 2
-    with session:
-        demo = session.run(max_steps=args.max_steps)
+        return _fail(f"cannot open a window ({exc}); run it on a desktop, or under xvfb-run")
+    try:
+        with session:
+            demo = session.run(max_steps=args.max_steps)
+    except KeyboardInterrupt:
+        return _fail(f"interrupted: nothing recorded at {args.path}", status=130)
     print(f"recorded {demo}")
     return 0
+
+
+def _fail(message: str, status: int = 2) -> int:
+    """Prints one error line (no traceback) and returns the exit status."""
+    print(f"tissuerl-demo: error: {message}", file=sys.stderr)
+    return status
 
 
 def _inspect(args: argparse.Namespace) -> int:
@@ -146,8 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except DemoError as exc:
-        print(f"tissuerl-demo: error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(str(exc))
 
 
 if __name__ == "__main__":

@@ -4,13 +4,27 @@ The paper's operators drove the Raven with two haptic devices while the camera v
 recorded; a keyboard is the portable equivalent. The window (pygame, which installs from PyPI
 with SDL bundled) shows the camera view with the targets and the current error; the video
 records the clean camera frames (no overlay), since those are what a learner sees.
+
+Graphics: MuJoCo renders offscreen with whatever ``MUJOCO_GL`` picks (EGL by default, as
+everywhere in tissuerl), and the frames are blitted into the window as pixels; the window
+itself uses no OpenGL. SDL's default window surface on X11 is an OpenGL texture made
+current through GLX, which fails (X ``BadAccess`` in ``X_GLXMakeCurrent``) while MuJoCo's
+EGL context is current in the same thread, so the session asks SDL for its software
+framebuffer (``SDL_FRAMEBUFFER_ACCELERATION=0``, unless already set). Where no display
+exists SDL falls back to an invisible ``offscreen`` window that reads no keys; the session
+raises :class:`NoDisplayError` instead (``SDL_VIDEODRIVER=dummy`` runs it headless on
+purpose, as the tests do).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import sys
+import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +36,80 @@ from tissuerl.envs import TissueConfig
 from tissuerl.vision.config import default_color_classes
 from tissuerl.vision.overlay import draw_overlay
 
-__all__ = ["KeyMap", "TeleopSession"]
+__all__ = ["STATUS_BAR_PX", "KeyMap", "NoDisplayError", "TeleopSession", "status_bar"]
 
 # pygame prints a banner on import unless told not to.
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+
+_HEADLESS_DRIVERS = ("offscreen", "dummy")
+STATUS_BAR_PX = 28
+_STATUS_BG = (32, 32, 32)
+_STATUS_FG = (255, 255, 255)
+
+
+class NoDisplayError(RuntimeError):
+    """The teleoperation window cannot be shown: there is no display to show it on."""
+
+
+@contextlib.contextmanager
+def _sdl_stderr_held() -> Iterator[list[bytes]]:
+    """Holds back what C code writes to stderr meanwhile; the caller replays or drops it.
+
+    SDL probes its video drivers in turn, and a failed probe (Wayland without
+    ``XDG_RUNTIME_DIR``) prints to the process's stderr directly.
+    """
+    held: list[bytes] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield held
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            held.append(tmp.read())
+
+
+def _open_window(pg: Any, size: tuple[int, int], caption: str) -> Any:
+    """Opens the window (a software surface); raises :class:`NoDisplayError` without a display."""
+    # Before the window exists: SDL reads the hint from the environment when it makes the
+    # window's surface (see the module docstring for why not OpenGL).
+    os.environ.setdefault("SDL_FRAMEBUFFER_ACCELERATION", "0")
+    with _sdl_stderr_held() as held:
+        pg.display.init()
+    driver = pg.display.get_driver()
+    if driver in _HEADLESS_DRIVERS and os.environ.get("SDL_VIDEODRIVER") != driver:
+        where = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+        raise NoDisplayError(
+            "no display for the teleoperation window ("
+            + (f"cannot reach display {where!r}" if where else "DISPLAY is not set")
+            + "): run it on a desktop, over ssh -X, or under xvfb-run"
+        )
+    if held[0]:  # a window after all: what SDL said may matter
+        sys.stderr.write(held[0].decode(errors="replace"))
+    screen = pg.display.set_mode(size)
+    pg.display.set_caption(caption)
+    return screen
+
+
+def status_bar(text: str, width: int) -> np.ndarray:
+    """The window's status line as a ``[STATUS_BAR_PX, width, 3]`` uint8 RGB strip.
+
+    Drawn on a freshly filled background every frame, so the previous text never shows
+    through the new one.
+
+    Args:
+        text: The line (error, step size).
+        width: Strip width, pixels (the camera image's).
+    """
+    import cv2
+
+    bar = np.empty((STATUS_BAR_PX, width, 3), np.uint8)
+    bar[:] = _STATUS_BG
+    cv2.putText(bar, text, (8, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.5, _STATUS_FG, 1, cv2.LINE_AA)
+    return bar
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,11 +156,13 @@ class TeleopSession:
         step_px: Initial step size, pixels per period.
         frames_per_period: Video frames per control period.
         keys: Key bindings.
-        window: Show the live window (``SDL_VIDEODRIVER=dummy`` makes it headless). On an
-            X display, MuJoCo's EGL rendering and SDL's window clash (X ``BadAccess`` in
-            ``GLXMakeCurrent``): set ``MUJOCO_GL=glfw`` before importing tissuerl (the
-            ``tissuerl-demo teleop`` command does).
+        window: Show the live window, the camera view above a status line (error, step
+            size); ``SDL_VIDEODRIVER=dummy`` makes it headless on purpose. Works with any
+            ``MUJOCO_GL`` (see the module docstring).
         realtime: Pace control periods at wall-clock time (off: as fast as it steps).
+
+    Raises:
+        NoDisplayError: ``window`` is True and there is no display (nothing is recorded).
 
     Examples:
         >>> with TeleopSession("demos/teleop.mkv", seed=0) as session:  # doctest: +SKIP
@@ -116,11 +202,18 @@ class TeleopSession:
         self.stopped = False
         self.actions: list[np.ndarray] = []
         self._frame = self.driver.render()  # the camera's GL context before SDL's window
-        pygame.display.init()
-        size = (self.config.image_width, self.config.image_height)
-        self._screen = pygame.display.set_mode(size) if window else None
-        if window:
-            pygame.display.set_caption("tissuerl teleoperation: WASD / arrows, +/- step, Q quit")
+        self._screen = None
+        try:
+            if window:
+                size = (self.config.image_width, self.config.image_height + STATUS_BAR_PX)
+                caption = "tissuerl teleoperation: WASD / arrows, +/- step, Q quit"
+                self._screen = _open_window(pygame, size, caption)
+            else:
+                pygame.display.init()  # keyboard events need it all the same
+        except BaseException:
+            pygame.display.quit()
+            self.driver.close()
+            raise
         self.recorder = None
         if path is not None:
             cfg = self.config
@@ -206,21 +299,25 @@ class TeleopSession:
                 break
         return self.close()
 
+    @property
+    def status_text(self) -> str:
+        """The window's status line: the current error and step size."""
+        return (
+            f"error {self.error_px2:.0f} px^2 (success < {self.config.success_px2:g})  "
+            f"step {self.step_px:.1f} px"
+        )
+
     def _show(self) -> None:
         if self._screen is None:
             return
         pg = self._pg
-        text = (
-            f"error {self.error_px2:.0f} px^2 (success < {self.config.success_px2:g})  "
-            f"step {self.step_px:.1f} px"
-        )
         view = draw_overlay(
             self._frame,
             tissue_px=self.driver.tissue_px(),
             robot_px=self.driver.wrist_px(),
             target_px=self.target_px,
-            text=text,
         )
+        view = np.concatenate([view, status_bar(self.status_text, view.shape[1])])
         surface = pg.surfarray.make_surface(np.ascontiguousarray(view.swapaxes(0, 1)))
         self._screen.blit(surface, (0, 0))
         pg.display.flip()
