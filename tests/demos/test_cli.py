@@ -43,3 +43,26 @@ def test_module_runs_as_a_command():
     assert proc.returncode == 0
     for command in ("record", "teleop", "inspect", "load", "to-bag"):
         assert command in proc.stdout
+
+
+def test_an_unverified_file_warns_in_one_line(scripted, tmp_path, capsys):
+    import json
+    import shutil
+
+    from tissuerl.demos import sidecar_path
+
+    src = scripted.demonstration.path
+    path = tmp_path / "old.mkv"
+    shutil.copy(src, path)
+    d = json.loads(sidecar_path(src).read_text())
+    del d["file_bytes"], d["checksums"]
+    d["format_version"] = 1
+    sidecar_path(path).write_text(json.dumps(d))
+    assert main(["load", str(path)]) == 0
+    err = capsys.readouterr().err
+    line = (
+        f"tissuerl-demo: warning: {path}: recorded without frame checksums (sidecar format 1), "
+        "so damage to it cannot be detected; re-record it to protect it\n"
+    )
+    assert err.count("warning") == 1 and line in err
+    assert "warnings.warn" not in err  # no source line under it

@@ -15,8 +15,10 @@ import argparse
 import os
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main"]
 
@@ -65,6 +67,15 @@ def _teleop(args: argparse.Namespace) -> int:
         return _fail(f"interrupted: nothing recorded at {args.path}", status=130)
     print(f"recorded {demo}")
     return 0
+
+
+def _one_line_warning(
+    message: Warning | str, category: type[Warning], *args: Any, **kw: Any
+) -> None:
+    # A command's user wants what is wrong (an unverified demonstration), not a source line.
+    from tqdm.auto import tqdm
+
+    tqdm.write(f"tissuerl-demo: warning: {message}", file=sys.stderr)  # clear of progress bars
 
 
 def _fail(message: str, status: int = 2) -> int:
@@ -149,10 +160,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)  # before heavy imports, so --help answers at once
     from tissuerl.demos.metadata import DemoError
 
-    try:
-        return args.func(args)
-    except DemoError as exc:
-        return _fail(str(exc))
+    with warnings.catch_warnings():  # restores the hook for callers of main() in-process
+        warnings.showwarning = _one_line_warning
+        try:
+            return args.func(args)
+        except DemoError as exc:
+            return _fail(str(exc))
 
 
 if __name__ == "__main__":
