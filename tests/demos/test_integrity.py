@@ -555,3 +555,42 @@ def test_recorder_refuses_a_video_that_does_not_read_back(tmp_path, monkeypatch)
     with pytest.raises(DemoError, match="does not read back as written"):
         rec.close()
     assert list(tmp_path.rglob("*.mkv")) == [] and list(tmp_path.rglob("*.json")) == []
+
+
+def test_a_robot_bag_is_sealed_by_its_sidecar(recorded, tmp_path):
+    from tissuerl.demos import BagDemonstration, Demonstration, write_bag, write_sidecar_for_bag
+
+    src, frames = recorded
+    bag = tmp_path / "robot.bag"
+    write_bag(bag, frames, 4.0, topic="/cam")
+    # What a user writes for a bag recorded on the robot: no checksums of their own.
+    meta = Demonstration(src).metadata.with_(file_bytes=None, frame_checksums=None)
+    write_sidecar_for_bag(bag, meta)
+    sealed = BagDemonstration(bag)
+    assert sealed.metadata.verifiable and sealed.topic == "/cam"
+    assert sealed.metadata.file_bytes == bag.stat().st_size
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _load(bag).kept == 4
+    data = bytearray(bag.read_bytes())
+    data[data.find(frames[6].tobytes()) + 100] ^= 0x01
+    bag.write_bytes(bytes(data))
+    with pytest.raises(DemoError, match=r"damaged bag or sidecar: image 6 \(of 9\)"):
+        _load(bag)
+    # Sealing checks the checksums it is given instead of trusting the bag.
+    with pytest.raises(DemoError, match="image 6"):
+        write_sidecar_for_bag(bag, Demonstration(src).metadata, topic="/cam")
+
+
+def test_a_bag_without_checksums_loads_with_a_warning(recorded, tmp_path):
+    from tissuerl.demos import Demonstration, write_bag
+
+    src, frames = recorded
+    bag = tmp_path / "old.bag"
+    write_bag(bag, frames, 4.0, topic="/cam")
+    meta = Demonstration(src).metadata
+    meta.with_(file_bytes=None, frame_checksums=None, extra={"topic": "/cam"}).write(
+        sidecar_path(bag)
+    )
+    with pytest.warns(UnverifiedDemoWarning, match="seal it with write_sidecar_for_bag"):
+        assert _load(bag).kept == 4
