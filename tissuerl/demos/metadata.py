@@ -151,7 +151,7 @@ def _show(value: Any) -> str:
     try:
         text = json.dumps(value)
     except (TypeError, ValueError, RecursionError):
-        text = f"a {type(value).__name__}"  # not JSON, or an int too long to print
+        text = f"<{type(value).__name__}>"  # not JSON, or an int too long to print
     return text if len(text) <= 40 else text[:37] + "..."
 
 
