@@ -15,8 +15,10 @@ import argparse
 import os
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main"]
 
@@ -38,14 +40,14 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _teleop(args: argparse.Namespace) -> int:
+    # Any MUJOCO_GL works: MuJoCo renders offscreen and the window is a software surface
+    # (see tissuerl.demos.teleop).
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-    if os.environ.get("SDL_VIDEODRIVER") != "dummy" and os.environ.get("DISPLAY"):
-        # On an X display MuJoCo's default EGL rendering clashes with SDL's window (X
-        # BadAccess in GLXMakeCurrent); GLFW shares the display with it.
-        os.environ.setdefault("MUJOCO_GL", "glfw")
-    import pygame
-
-    from tissuerl.demos.teleop import TeleopSession
+    try:
+        import pygame
+    except ImportError:
+        return _fail("teleoperation needs pygame: pip install pygame")
+    from tissuerl.demos.teleop import NoDisplayError, TeleopSession
 
     try:
         session = TeleopSession(
@@ -54,17 +56,32 @@ def _teleop(args: argparse.Namespace) -> int:
             step_px=args.step_px,
             frames_per_period=args.frames_per_period,
         )
+    except NoDisplayError as exc:
+        return _fail(str(exc))
     except pygame.error as exc:
-        print(
-            f"tissuerl-demo: error: cannot open a window ({exc}); run it on a desktop, or "
-            "under xvfb-run to try it headless",
-            file=sys.stderr,
-        )
-        return 2
-    with session:
-        demo = session.run(max_steps=args.max_steps)
+        return _fail(f"cannot open a window ({exc}); run it on a desktop, or under xvfb-run")
+    try:
+        with session:
+            demo = session.run(max_steps=args.max_steps)
+    except KeyboardInterrupt:
+        return _fail(f"interrupted: nothing recorded at {args.path}", status=130)
     print(f"recorded {demo}")
     return 0
+
+
+def _one_line_warning(
+    message: Warning | str, category: type[Warning], *args: Any, **kw: Any
+) -> None:
+    # A command's user wants what is wrong (an unverified demonstration), not a source line.
+    from tqdm.auto import tqdm
+
+    tqdm.write(f"tissuerl-demo: warning: {message}", file=sys.stderr)  # clear of progress bars
+
+
+def _fail(message: str, status: int = 2) -> int:
+    """Prints one error line (no traceback) and returns the exit status."""
+    print(f"tissuerl-demo: error: {message}", file=sys.stderr)
+    return status
 
 
 def _inspect(args: argparse.Namespace) -> int:
@@ -143,11 +160,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)  # before heavy imports, so --help answers at once
     from tissuerl.demos.metadata import DemoError
 
-    try:
-        return args.func(args)
-    except DemoError as exc:
-        print(f"tissuerl-demo: error: {exc}", file=sys.stderr)
-        return 2
+    with warnings.catch_warnings():  # restores the hook for callers of main() in-process
+        warnings.showwarning = _one_line_warning
+        try:
+            return args.func(args)
+        except DemoError as exc:
+            return _fail(str(exc))
 
 
 if __name__ == "__main__":
