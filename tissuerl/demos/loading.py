@@ -267,22 +267,7 @@ def load_demonstrations(
     try:
         for path in paths:
             meta, frames = _open(path)
-            for name in (tissue_class, robot_class):
-                try:
-                    meta.class_named(name)
-                except KeyError as exc:
-                    raise DemoError(path, str(exc.args[0])) from exc
-            try:
-                k = meta.frames_per_period(control_period)
-            except ValueError as exc:
-                raise DemoError(path, str(exc)) from exc
-            if meta.num_frames < 2 * k + 1:
-                raise DemoError(
-                    path,
-                    f"too short: {meta.num_frames} frames ({meta.duration_s:g} s at {meta.fps:g} "
-                    f"fps) hold fewer than two control periods ({2 * k + 1} frames at {k} per "
-                    "period)",
-                )
+            k = _periods_checked(path, meta, control_period, (tissue_class, robot_class))
             bar.total = (bar.total or 0) + meta.num_frames
             bar.refresh()
             tracked = track_demonstration(
@@ -294,17 +279,10 @@ def load_demonstrations(
                 progress=bar,
             )
             arrays, dropped = _transitions(tracked, k, tissue_class, robot_class)
-            shapes = [arrays[key].shape[1:] for key in ("tissue_px", "robot_px")]
-            if parts and shapes != [parts[0][key].shape[1:] for key in ("tissue_px", "robot_px")]:
-                raise DemoError(
-                    path,
-                    f"its point counts {arrays['tissue_px'].shape[1]} tissue / "
-                    f"{arrays['robot_px'].shape[1]} robot differ from {files[0].path}'s; load "
-                    "demonstrations of one task together",
-                )
+            if parts:
+                _check_same_counts(path, arrays, parts[0], files[0].path)
             frames_read = len(tracked.bad["occluded"])
-            kept = len(arrays["action"])
-            files.append(FileSummary(path, frames_read, k, kept, dropped))
+            files.append(FileSummary(path, frames_read, k, len(arrays["action"]), dropped))
             parts.append(arrays)
     finally:
         bar.close()
@@ -316,6 +294,42 @@ def load_demonstrations(
     if verbose:
         print(summary)
     return summary
+
+
+def _periods_checked(
+    path: Path, meta: DemoMetadata, control_period: float | None, classes: tuple[str, ...]
+) -> int:
+    """Frames per control period of a file whose sidecar has the classes and two periods."""
+    for name in classes:
+        try:
+            meta.class_named(name)
+        except KeyError as exc:
+            raise DemoError(path, str(exc.args[0])) from exc
+    try:
+        k = meta.frames_per_period(control_period)
+    except ValueError as exc:
+        raise DemoError(path, str(exc)) from exc
+    if meta.num_frames < 2 * k + 1:
+        raise DemoError(
+            path,
+            f"too short: {meta.num_frames} frames ({meta.duration_s:g} s at {meta.fps:g} "
+            f"fps) hold fewer than two control periods ({2 * k + 1} frames at {k} per period)",
+        )
+    return k
+
+
+def _check_same_counts(
+    path: Path, arrays: dict[str, np.ndarray], first: dict[str, np.ndarray], first_path: Path
+) -> None:
+    """Files of one load must have the same point counts (one task's demonstrations)."""
+    keys = ("tissue_px", "robot_px")
+    if [arrays[k].shape[1:] for k in keys] != [first[k].shape[1:] for k in keys]:
+        raise DemoError(
+            path,
+            f"its point counts {arrays['tissue_px'].shape[1]} tissue / "
+            f"{arrays['robot_px'].shape[1]} robot differ from {first_path}'s; load "
+            "demonstrations of one task together",
+        )
 
 
 def _to_tensordict(parts: list[dict[str, np.ndarray]]) -> TensorDict:

@@ -24,6 +24,13 @@ from typing import Any
 
 import numpy as np
 
+from tissuerl.demos.schema import (
+    CHECKSUM_ALGORITHM,
+    FORMAT_VERSION,
+    SidecarFieldError,
+    check_sidecar,
+    no_duplicate_keys,
+)
 from tissuerl.vision.config import ColorClass, TrackerConfig
 
 __all__ = [
@@ -37,10 +44,6 @@ __all__ = [
     "frame_checksum",
     "sidecar_path",
 ]
-
-# 1: no integrity data (still read, with an UnverifiedDemoWarning). 2: file_bytes, checksums.
-FORMAT_VERSION = 2
-CHECKSUM_ALGORITHM = "blake2b-128"
 
 
 class DemoError(RuntimeError):
@@ -64,20 +67,6 @@ class UnverifiedDemoWarning(UserWarning):
     category to silence it for files you trust:
     ``warnings.filterwarnings("ignore", category=UnverifiedDemoWarning)``.
     """
-
-
-class SidecarFieldError(ValueError):
-    """A sidecar's content breaks the schema (raised by :func:`check_sidecar`).
-
-    Args:
-        field: Where, as a path into the JSON (``"fps"``, ``"classes[1].num_points"``).
-        problem: What is wrong with it.
-    """
-
-    def __init__(self, field: str, problem: str) -> None:
-        self.field = field
-        self.problem = problem
-        super().__init__(f"field {field!r}: {problem}")
 
 
 def frame_checksum(frame: np.ndarray) -> str:
@@ -112,244 +101,6 @@ def sidecar_path(path: str | Path) -> Path:
 def _points(x: Any) -> list[list[float]]:
     a = np.asarray(x, np.float64).reshape(-1, 2)
     return [[float(u), float(v)] for u, v in a]
-
-
-# -- the schema -----------------------------------------------------------------------------
-# Bounds far outside any real recording, there to turn a damaged number into an error
-# instead of a huge allocation or a nonsense loop (a 10^8-frame video is 38 days at 30 fps).
-_MAX_FPS = 10_000.0
-_MAX_PERIOD_S = 3_600.0
-_MAX_SIDE_PX = 16_384
-_MAX_FRAMES = 100_000_000
-_MAX_POINTS = 1_000
-_MAX_COORD_PX = 1e6
-_MAX_AREA_PX = 1e9
-_MAX_FILE_BYTES = 1 << 50
-
-_FIELDS_V1 = (
-    "format_version",
-    "fps",
-    "control_period",
-    "width",
-    "height",
-    "num_frames",
-    "codec",
-    "classes",
-    "layout",
-    "targets",
-    "source",
-    "tissuerl_version",
-    "extra",
-)
-_FIELDS = {1: _FIELDS_V1, 2: (*_FIELDS_V1, "file_bytes", "checksums")}
-_CLASS_FIELDS = ("name", "num_points", "hsv_ranges", "min_area_px", "max_area_px")
-_CHECKSUM_FIELDS = ("algorithm", "frames")
-
-
-def _show(value: Any) -> str:
-    """The value as JSON would spell it (``null``, ``NaN``), cut short."""
-    try:
-        text = json.dumps(value)
-    except (TypeError, ValueError, RecursionError):
-        text = f"<{type(value).__name__}>"  # not JSON, or an int too long to print
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
-def _object(value: Any, field: str, keys: tuple[str, ...]) -> dict[str, Any]:
-    """``value`` must be a JSON object with exactly ``keys``."""
-    if not isinstance(value, dict):
-        raise SidecarFieldError(field, f"expected a JSON object, got {_show(value)}")
-    prefix = f"{field}." if field else ""
-    for key in keys:
-        if key not in value:
-            raise SidecarFieldError(prefix + key, "missing")
-    for key in value:
-        if key not in keys:
-            raise SidecarFieldError(
-                prefix + str(key), f"unknown field (expected only {', '.join(keys)})"
-            )
-    return value
-
-
-def _int(value: Any, field: str, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise SidecarFieldError(field, f"expected a whole number, got {_show(value)}")
-    if not lo <= value <= hi:
-        raise SidecarFieldError(field, f"must be in {lo}..{hi}, got {_show(value)}")
-    return value
-
-
-def _real(value: Any, field: str, lo: float, hi: float, *, above: bool = False) -> float:
-    """A finite number in ``[lo, hi]`` (``(lo, hi]`` if ``above``); ints are taken too."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SidecarFieldError(field, f"expected a number, got {_show(value)}")
-    # Compared before float(): a huge JSON integer must not overflow, and NaN fails both.
-    ok = (lo < value if above else lo <= value) and value <= hi
-    if not ok:
-        bounds = f"{'(' if above else '['}{lo:g}, {hi:g}]"
-        raise SidecarFieldError(field, f"must be a finite number in {bounds}, got {_show(value)}")
-    return float(value)
-
-
-def _text(value: Any, field: str, max_len: int = 200) -> str:
-    if not isinstance(value, str) or len(value) > max_len:
-        raise SidecarFieldError(field, f"expected text of at most {max_len} characters")
-    return value
-
-
-def _list(value: Any, field: str, *, length: int | None = None, max_len: int) -> list[Any]:
-    if not isinstance(value, list):
-        raise SidecarFieldError(field, f"expected a JSON list, got {_show(value)}")
-    if length is not None and len(value) != length:
-        raise SidecarFieldError(field, f"expected {length} entries, got {len(value)}")
-    if not 1 <= len(value) <= max_len:
-        raise SidecarFieldError(field, f"expected 1 to {max_len} entries, got {len(value)}")
-    return value
-
-
-def _pixel_list(value: Any, field: str, num: int | None = None) -> tuple[tuple[float, float], ...]:
-    """A list of ``[u, v]`` pixel positions (``num`` of them, if given)."""
-    pts = _list(value, field, length=num, max_len=_MAX_POINTS)
-    return tuple(
-        tuple(
-            _real(x, f"{field}[{i}][{j}]", -_MAX_COORD_PX, _MAX_COORD_PX)
-            for j, x in enumerate(_list(p, f"{field}[{i}]", length=2, max_len=2))
-        )
-        for i, p in enumerate(pts)
-    )
-
-
-def _color_class(value: Any, field: str) -> ColorClass:
-    c = _object(value, field, _CLASS_FIELDS)
-    ranges = tuple(
-        tuple(
-            tuple(
-                _int(x, f"{field}.hsv_ranges[{i}][{j}][{k}]", 0, 255)
-                for k, x in enumerate(
-                    _list(bound, f"{field}.hsv_ranges[{i}][{j}]", length=3, max_len=3)
-                )
-            )
-            for j, bound in enumerate(_list(box, f"{field}.hsv_ranges[{i}]", length=2, max_len=2))
-        )
-        for i, box in enumerate(_list(c["hsv_ranges"], f"{field}.hsv_ranges", max_len=16))
-    )
-    args = dict(
-        name=_text(c["name"], f"{field}.name", 64),
-        num_points=_int(c["num_points"], f"{field}.num_points", 1, _MAX_POINTS),
-        hsv_ranges=ranges,
-        min_area_px=_real(c["min_area_px"], f"{field}.min_area_px", 0.0, _MAX_AREA_PX),
-        max_area_px=_real(c["max_area_px"], f"{field}.max_area_px", 0.0, _MAX_AREA_PX),
-    )
-    try:
-        return ColorClass(**args)
-    except ValueError as exc:  # ColorClass's own checks: identifier name, hue < 180, lo <= hi
-        raise SidecarFieldError(field, str(exc)) from exc
-
-
-def _checksums(value: Any, num_frames: int) -> tuple[str, ...]:
-    c = _object(value, "checksums", _CHECKSUM_FIELDS)
-    if c["algorithm"] != CHECKSUM_ALGORITHM:
-        raise SidecarFieldError(
-            "checksums.algorithm",
-            f"this tissuerl verifies {CHECKSUM_ALGORITHM!r}, got {_show(c['algorithm'])}",
-        )
-    frames = c["frames"]
-    if not isinstance(frames, list) or len(frames) != num_frames:
-        got = f"{len(frames)} entries" if isinstance(frames, list) else _show(frames)
-        raise SidecarFieldError(
-            "checksums.frames", f"expected one checksum per frame ({num_frames}), got {got}"
-        )
-    for i, digest in enumerate(frames):
-        if not (isinstance(digest, str) and len(digest) == 32 and _is_hex(digest)):
-            raise SidecarFieldError(
-                f"checksums.frames[{i}]", f"expected 32 lowercase hex digits, got {_show(digest)}"
-            )
-    return tuple(frames)
-
-
-def _is_hex(text: str) -> bool:
-    return all(ch in "0123456789abcdef" for ch in text)
-
-
-def _extra(value: Any) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise SidecarFieldError("extra", f"expected a JSON object, got {_show(value)}")
-    try:
-        json.dumps(value, allow_nan=False)
-    except ValueError as exc:
-        raise SidecarFieldError("extra", "holds NaN or an infinite number") from exc
-    if "topic" in value and not (isinstance(value["topic"], str) and value["topic"]):
-        raise SidecarFieldError("extra.topic", "expected the image topic's name")
-    return value
-
-
-def check_sidecar(d: Any) -> dict[str, Any]:
-    """Checks a parsed sidecar against the schema; returns :class:`DemoMetadata`'s arguments.
-
-    Every field is required (``targets`` may be null); format 2 adds ``file_bytes`` and
-    ``checksums``; nothing else is allowed at the top level or in a colour class.
-
-    Args:
-        d: The sidecar's parsed JSON (any value).
-
-    Returns:
-        Keyword arguments of :class:`DemoMetadata`, converted and checked.
-
-    Raises:
-        SidecarFieldError: naming the first field at fault and what is wrong with it.
-    """
-    if not isinstance(d, dict):
-        raise SidecarFieldError("(top level)", f"expected a JSON object, got {_show(d)}")
-    if "format_version" not in d:
-        raise SidecarFieldError("format_version", "missing")
-    version = _int(d["format_version"], "format_version", 1, 1 << 31)
-    if version > FORMAT_VERSION:
-        raise SidecarFieldError(
-            "format_version",
-            f"{version} is newer than this tissuerl reads ({FORMAT_VERSION}); upgrade tissuerl",
-        )
-    _object(d, "", _FIELDS[version])
-    classes = tuple(
-        _color_class(c, f"classes[{i}]")
-        for i, c in enumerate(_list(d["classes"], "classes", max_len=64))
-    )
-    counts = {c.name: c.num_points for c in classes}
-    if len(counts) != len(classes):
-        raise SidecarFieldError("classes", "two colour classes have the same name")
-    layout = d["layout"]
-    if not isinstance(layout, dict):
-        raise SidecarFieldError("layout", f"expected a JSON object, got {_show(layout)}")
-    for name in layout:
-        if name not in counts:
-            raise SidecarFieldError(f"layout.{name}", f"no colour class {name!r} in classes")
-    num_frames = _int(d["num_frames"], "num_frames", 0, _MAX_FRAMES)
-    args = dict(
-        fps=_real(d["fps"], "fps", 0.0, _MAX_FPS, above=True),
-        control_period=_real(d["control_period"], "control_period", 0.0, _MAX_PERIOD_S, above=True),
-        width=_int(d["width"], "width", 1, _MAX_SIDE_PX),
-        height=_int(d["height"], "height", 1, _MAX_SIDE_PX),
-        num_frames=num_frames,
-        classes=classes,
-        layout={n: _pixel_list(p, f"layout.{n}", counts[n]) for n, p in layout.items()},
-        targets=None if d["targets"] is None else _pixel_list(d["targets"], "targets"),
-        source=_text(d["source"], "source"),
-        tissuerl_version=_text(d["tissuerl_version"], "tissuerl_version", 64),
-        codec=_text(d["codec"], "codec", 16),
-        extra=_extra(d["extra"]),
-    )
-    if version >= 2:
-        args["file_bytes"] = _int(d["file_bytes"], "file_bytes", 1, _MAX_FILE_BYTES)
-        args["frame_checksums"] = _checksums(d["checksums"], num_frames)
-    return args
-
-
-def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in pairs:
-        if key in out:
-            raise SidecarFieldError(key, "appears twice in one JSON object")
-        out[key] = value
-    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -517,7 +268,7 @@ class DemoMetadata:
     @classmethod
     def from_json(cls, text: str | bytes) -> DemoMetadata:
         """Parses a sidecar's text (duplicate keys are an error, as in :meth:`read`)."""
-        return cls.from_dict(json.loads(text, object_pairs_hook=_no_duplicate_keys))
+        return cls.from_dict(json.loads(text, object_pairs_hook=no_duplicate_keys))
 
     def write(self, path: str | Path) -> Path:
         """Writes the sidecar atomically (a temporary file, then a rename); returns its path."""
