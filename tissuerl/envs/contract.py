@@ -73,7 +73,10 @@ class TaskSpec:
         missing = [n for n in names if not hasattr(config, n)]
         if missing:
             raise TypeError(f"{type(config).__name__} is no task configuration: lacks {missing}")
-        return cls(**{n: getattr(config, n) for n in names})
+        try:
+            return cls(**{n: getattr(config, n) for n in names})
+        except ValueError as exc:  # name the user's class, not ours
+            raise ValueError(str(exc).replace("TaskSpec.", f"{type(config).__name__}.")) from None
 
 
 def bound_and_clip(

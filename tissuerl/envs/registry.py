@@ -21,6 +21,8 @@ from typing import Any
 
 from torchrl.envs import EnvBase
 
+from tissuerl.registry import Registry
+
 __all__ = ["TaskEntry", "UnknownTaskError", "list_tasks", "make", "register_task", "task_entry"]
 
 
@@ -49,7 +51,7 @@ class TaskEntry:
         return dataclasses.replace(self.config, **fields) if fields else self.config
 
 
-_TASKS: dict[str, TaskEntry] = {}
+_TASKS: Registry[TaskEntry] = Registry("task", UnknownTaskError, "tissuerl.register_task")
 
 
 def register_task(
@@ -72,22 +74,18 @@ def register_task(
     Raises:
         ValueError: ``name`` is taken (pass ``overwrite=True``) or ``config`` is no dataclass.
     """
-    if name in _TASKS and not overwrite:
-        raise ValueError(f"a task named {name!r} is registered already; pass overwrite=True")
     if not dataclasses.is_dataclass(config) or isinstance(config, type):
         raise ValueError(f"register_task({name!r}): config must be a dataclass instance")
     if env is None:
         from tissuerl.envs.tissue_env import TissueEnv
 
         env = TissueEnv
-    entry = TaskEntry(name, env, config, description)
-    _TASKS[name] = entry
-    return entry
+    return _TASKS.add(name, TaskEntry(name, env, config, description), overwrite=overwrite)
 
 
 def list_tasks() -> list[str]:
     """Names of the registered tasks, sorted."""
-    return sorted(_TASKS)
+    return _TASKS.names()
 
 
 def task_entry(name: str) -> TaskEntry:
@@ -96,13 +94,7 @@ def task_entry(name: str) -> TaskEntry:
     Raises:
         UnknownTaskError: no such task (the message lists the registered ones).
     """
-    try:
-        return _TASKS[name]
-    except KeyError:
-        raise UnknownTaskError(
-            f"no task named {name!r}; registered: {', '.join(list_tasks())} "
-            "(add one with tissuerl.register_task)"
-        ) from None
+    return _TASKS.get(name)
 
 
 def make(name: str = "paper", **overrides: Any) -> EnvBase:

@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 
 from tissuerl.costs import SUCCESS_PX2
-from tissuerl.envs.contract import bound_and_clip
+from tissuerl.envs.contract import TaskSpec, bound_and_clip
 from tissuerl.envs.scene import SceneConfig
 from tissuerl.envs.sim import TissueSim, TissueSimulationError, step_period
 
@@ -56,11 +56,11 @@ class TissueConfig:
     min_area_ratio: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("control_period", "max_step_px", "workspace_half_px", "success_px2"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"TissueConfig.{name} must be positive, got {getattr(self, name)}")
-        if self.max_steps < 1:
-            raise ValueError(f"TissueConfig.max_steps must be >= 1, got {self.max_steps}")
+        TaskSpec.of(self)  # the contract's own checks: counts, bound, period, thresholds
+        if not self.workspace_half_px > 0:
+            raise ValueError(
+                f"TissueConfig.workspace_half_px must be positive, got {self.workspace_half_px}"
+            )
         if self.init_wrist_px > self.workspace_half_px:
             raise ValueError("TissueConfig.init_wrist_px must not exceed workspace_half_px")
         for name in ("stiffness_range", "damping_range"):

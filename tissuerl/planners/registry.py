@@ -22,6 +22,7 @@ from tissuerl.planners.cem import CEM
 from tissuerl.planners.jacobian import JacobianServo
 from tissuerl.planners.random_shooting import RandomShooting
 from tissuerl.planners.schedule import StepSchedule
+from tissuerl.registry import Registry
 
 __all__ = [
     "PlannerEntry",
@@ -83,7 +84,9 @@ class PlannerEntry:
     description: str = ""
 
 
-_PLANNERS: dict[str, PlannerEntry] = {}
+_PLANNERS: Registry[PlannerEntry] = Registry(
+    "planner", UnknownPlannerError, "tissuerl.planners.register_planner"
+)
 
 
 def register_planner(
@@ -99,16 +102,13 @@ def register_planner(
     Raises:
         ValueError: ``name`` is taken (pass ``overwrite=True``).
     """
-    if name in _PLANNERS and not overwrite:
-        raise ValueError(f"a planner named {name!r} is registered already; pass overwrite=True")
     entry = PlannerEntry(name, build, uses_model, description)
-    _PLANNERS[name] = entry
-    return entry
+    return _PLANNERS.add(name, entry, overwrite=overwrite)
 
 
 def list_planners() -> list[str]:
     """Names of the registered planners, sorted."""
-    return sorted(_PLANNERS)
+    return _PLANNERS.names()
 
 
 def planner_entry(name: str) -> PlannerEntry:
@@ -117,13 +117,7 @@ def planner_entry(name: str) -> PlannerEntry:
     Raises:
         UnknownPlannerError: no such planner (the message lists the registered ones).
     """
-    try:
-        return _PLANNERS[name]
-    except KeyError:
-        raise UnknownPlannerError(
-            f"unknown planner {name!r}; choose one of {list_planners()} "
-            "(add one with tissuerl.planners.register_planner)"
-        ) from None
+    return _PLANNERS.get(name)
 
 
 def make_planner(
