@@ -16,7 +16,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from tissuerl.costs import is_success, total_error
-from tissuerl.hardware.servo import ServoConfig, VisualServo
+from tissuerl.hardware.control.servo import ServoConfig, VisualServo
 
 __all__ = ["RavenEnv", "RavenEnvConfig", "TrackedCamera"]
 
