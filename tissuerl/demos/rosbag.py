@@ -180,7 +180,7 @@ class BagDemonstration:
 
     def frames(self) -> Iterator[np.ndarray]:
         """Decodes the images as HxWx3 uint8 RGB."""
-        from tissuerl.hardware.camera import ImageEncodingError, decode_image
+        from tissuerl.vision.images import ImageEncodingError, decode_image
 
         store = _typestore()
         m = self.metadata

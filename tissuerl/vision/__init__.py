@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from tissuerl.vision.config import ColorClass, KalmanConfig, TrackerConfig, default_color_classes
 from tissuerl.vision.filtering import PointFilter
+from tissuerl.vision.images import ImageEncodingError, decode_image
 from tissuerl.vision.overlay import VideoWriter, draw_overlay, write_png, write_video
 from tissuerl.vision.segmentation import Blobs, ImageFormatError, Segmenter, check_frame
 from tissuerl.vision.sources import (
@@ -27,6 +28,7 @@ __all__ = [
     "ColorClass",
     "FrameSource",
     "FrameSourceError",
+    "ImageEncodingError",
     "ImageFormatError",
     "KalmanConfig",
     "MarkerTracker",
@@ -39,6 +41,7 @@ __all__ = [
     "VideoWriter",
     "VisionTransform",
     "check_frame",
+    "decode_image",
     "default_color_classes",
     "draw_overlay",
     "write_png",

@@ -1,8 +1,8 @@
 """Frames from a ROS ``sensor_msgs/Image`` topic (a camera driver, or the fake Raven's camera).
 
-Images are decoded with NumPy (rgb8, bgr8, mono8 and their alpha variants), without
-``cv_bridge``, which is not packaged for this Python. Frames come out as RGB uint8 ``[H, W, 3]``,
-like the simulator's ``pixels`` and the OpenCV sources in :mod:`tissuerl.vision`.
+Images are decoded by :func:`tissuerl.vision.decode_image` (NumPy, no ``cv_bridge``; re-exported
+here). Frames come out as RGB uint8 ``[H, W, 3]``, like the simulator's ``pixels`` and the OpenCV
+sources in :mod:`tissuerl.vision`.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from tissuerl.vision.images import ImageEncodingError, decode_image
+
 __all__ = [
     "Frame",
     "ImageEncodingError",
@@ -23,19 +25,6 @@ __all__ = [
     "decode_image",
     "taken_s",
 ]
-
-# encoding -> (channels, channel order to RGB)
-_LAYOUTS = {
-    "rgb8": (3, [0, 1, 2]),
-    "bgr8": (3, [2, 1, 0]),
-    "rgba8": (4, [0, 1, 2]),
-    "bgra8": (4, [2, 1, 0]),
-    "mono8": (1, [0, 0, 0]),
-}
-
-
-class ImageEncodingError(ValueError):
-    """An image message this module cannot decode."""
 
 
 @dataclass(frozen=True)
@@ -58,33 +47,6 @@ class Frame:
     received_s: float
     seq: int
     captured_s: float
-
-
-def decode_image(msg: Any) -> np.ndarray:
-    """Decode a ``sensor_msgs/Image`` into RGB uint8 ``[H, W, 3]``.
-
-    Args:
-        msg: the message (``height``, ``width``, ``encoding``, ``step``, ``data``).
-
-    Raises:
-        ImageEncodingError: for an unsupported encoding or an inconsistent size.
-    """
-    enc = msg.encoding.lower()
-    if enc not in _LAYOUTS:
-        raise ImageEncodingError(
-            f"image encoding {msg.encoding!r} is not supported: publish one of {sorted(_LAYOUTS)} "
-            "(most camera drivers have an rgb8/bgr8 option)"
-        )
-    channels, order = _LAYOUTS[enc]
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    data = np.frombuffer(bytes(msg.data) if isinstance(msg.data, list) else msg.data, np.uint8)
-    if step < w * channels or data.size < h * step:
-        raise ImageEncodingError(
-            f"image of {w}x{h} {enc} needs step >= {w * channels} and {h * step} bytes, "
-            f"got step {step} and {data.size} bytes"
-        )
-    rows = data[: h * step].reshape(h, step)[:, : w * channels].reshape(h, w, channels)
-    return np.ascontiguousarray(rows[:, :, order])
 
 
 def taken_s(stamp_s: float, received_s: float, received_ros_s: float) -> float:
@@ -117,7 +79,7 @@ class _TopicSource:
     def __init__(self, topic: str, data_class: Any) -> None:
         import rospy
 
-        from tissuerl.hardware.robot import ensure_node
+        from tissuerl.hardware.ros.link import ensure_node
 
         ensure_node()
         self._ros_now = rospy.Time.now
@@ -255,7 +217,7 @@ class MarkerTopicSource(_TopicSource):
             ``(u, v, 0)``, NaN where occluded, stamped with the exposure of their image.
         num_arms: number of wrists ``A`` at the front of the list.
 
-    The instance is a :data:`~tissuerl.hardware.servo.WristMeasure`: call it with
+    The instance is a :data:`~tissuerl.hardware.control.servo.WristMeasure`: call it with
     ``(after_s, timeout_s)``; the time it returns is when the markers were taken (the stamp on
     the monotonic clock, as :attr:`Frame.captured_s`), not when they arrived.
     """
