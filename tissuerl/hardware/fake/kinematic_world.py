@@ -3,9 +3,10 @@
 A kinematic stand-in for the simulated tissue: each wrist's image position is a fixed affine map
 of its arm's position (each arm in its own base frame, so the two maps differ, as on the robot),
 and each tissue point moves as a fixed linear blend of the wrist displacements (a reachable,
-learnable toy of the tissue). The image is drawn like the simulator's: dark grey background,
-pink tissue, green tissue-point discs, blue wrist discs on grey grippers; the discs are drawn at
-sub-pixel positions, so a tracker's centroids match :meth:`FakeWorld.markers`.
+learnable toy of the tissue). The image is drawn by
+:func:`tissuerl.vision.synthetic.render_scene` (dark grey background, green tissue-point discs,
+blue wrist discs on grey grippers) at sub-pixel positions, so a tracker's centroids match
+:meth:`FakeWorld.markers`.
 """
 
 from __future__ import annotations
@@ -13,8 +14,10 @@ from __future__ import annotations
 from collections.abc import Collection
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
+
+from tissuerl.hardware.fake.world import hide_markers, marker_names
+from tissuerl.vision.synthetic import render_scene
 
 __all__ = ["FakeWorld", "FakeWorldConfig"]
 
@@ -56,7 +59,7 @@ class FakeWorldConfig:
 
 
 class FakeWorld:
-    """Maps arm positions (microns) to marker pixels and renders the camera image.
+    """Maps arm positions (microns) to marker pixels and renders the camera image; a World.
 
     Args:
         config: the geometry.
@@ -93,46 +96,29 @@ class FakeWorld:
         Marker names are ``wrist0``, ``wrist1``, ..., ``tissue0``, ``tissue1``, ...
         """
         wrists = self.wrist_px(pos_um)
-        out = np.concatenate([wrists, self.tissue_px(wrists)])
-        for i, name in enumerate(self.marker_names()):
-            if name in occluded:
-                out[i] = np.nan
-        return out
+        return hide_markers(
+            np.concatenate([wrists, self.tissue_px(wrists)]), self.marker_names(), occluded
+        )
 
     def advance(self, pos_um: np.ndarray, dt_s: float) -> None:
         """Nothing to integrate: this world is kinematic (the sim world steps physics here)."""
 
     def marker_names(self) -> list[str]:
         """Names of the markers in the order of :meth:`markers`."""
-        return [f"wrist{a}" for a in range(self.num_arms)] + [
-            f"tissue{p}" for p in range(self.num_points)
-        ]
+        return marker_names(self.num_arms, self.num_points)
 
     def render(self, pos_um: np.ndarray, occluded: Collection[str] = ()) -> np.ndarray:
         """Camera image, RGB uint8 ``[H, W, 3]``; occluded markers are not drawn."""
-        cfg = self.config
-        img = np.full((cfg.image_height, cfg.image_width, 3), 60, dtype=np.uint8)
-        wrists = self.wrist_px(pos_um)
-        tissue = self.tissue_px(wrists)
-        hull = cv2.convexHull(np.round(np.concatenate([tissue, wrists])).astype(np.int32))
-        cv2.fillConvexPoly(img, hull, (230, 150, 170))  # pink sheet
-        names = self.marker_names()
-        for a, (u, v) in enumerate(wrists):
-            c = (round(u), round(v))
-            cv2.rectangle(img, (c[0] - 12, c[1] - 4), (c[0] + 12, c[1] + 40), (140, 140, 140), -1)
-            if names[a] not in occluded:
-                _disc(img, (u, v), 7, (0, 0, 255))
-        for p, (u, v) in enumerate(tissue):
-            if names[self.num_arms + p] not in occluded:
-                _disc(img, (u, v), 6, (0, 255, 0))
-        return img
+        shown = self.markers(pos_um, occluded)
+        # No lattice: the toy's tissue points are nodes of no sheet, and springs crossing a
+        # disc's rim would bias its centroid (0.096 px at most over 40 random poses, against
+        # 0.057 px on the bare background).
+        return render_scene(
+            shown[self.num_arms :],
+            shown[: self.num_arms],
+            size=(self.config.image_width, self.config.image_height),
+            lattice=False,
+        )
 
-
-_SHIFT = 4  # OpenCV's fixed-point drawing: coordinates in 1/16 px
-
-
-def _disc(img: np.ndarray, center: tuple[float, float], radius: int, color: tuple) -> None:
-    """An anti-aliased filled disc at a sub-pixel ``center``, so a marker's centroid is its
-    position, not the nearest whole pixel."""
-    c = (round(center[0] * 2**_SHIFT), round(center[1] * 2**_SHIFT))
-    cv2.circle(img, c, radius * 2**_SHIFT, color, -1, lineType=cv2.LINE_AA, shift=_SHIFT)
+    def close(self) -> None:
+        """Nothing to free."""

@@ -1,10 +1,11 @@
 """A fake Raven ``r2_control``: a real ROS node with the robot's topics, messages and units.
 
-Run it as ``python -m tissuerl.hardware.fake_raven`` (see ``--help``). It publishes
+Run it as ``python -m tissuerl.hardware.fake`` (see ``--help``). It publishes
 ``/ravenstate`` at 1 kHz, takes ``/raven_automove`` like the robot (queue 1: of the messages that
 arrive within one loop pass only the last is used; translations truncated to whole microns; applied
 only in PEDAL_DN; pedal up after the heartbeat timeout), moves the wrists of a
-:class:`~tissuerl.hardware.fake_world.FakeWorld` and publishes its camera image at 30 Hz, with the
+:class:`~tissuerl.hardware.fake.world.World` (by default the kinematic
+:class:`~tissuerl.hardware.fake.FakeWorld`) and publishes its camera image at 30 Hz, with the
 ground-truth marker pixels on a second topic (``geometry_msgs/PolygonStamped``, stamped like the
 image; for tests and dry runs without a tracker).
 With ``--world sim`` the arms drive the grippers of the simulated tissue (``tissuerl.envs``)
@@ -37,8 +38,10 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from tissuerl.hardware.fake_world import FakeWorld
-from tissuerl.hardware.messages import STATE_VERSIONS, RunLevel, load_raven_messages
+from tissuerl.hardware.control.safety import RunLevel
+from tissuerl.hardware.fake.kinematic_world import FakeWorld
+from tissuerl.hardware.fake.world import World
+from tissuerl.hardware.ros.messages import STATE_VERSIONS, load_raven_messages
 
 __all__ = ["FakeRaven", "main", "make_world", "parse_args"]
 
@@ -250,13 +253,21 @@ class FakeRaven:
                 self.logfile.close()
 
 
-def make_world(kind: str = "kinematic", render: str = "raster") -> FakeWorld | Any:
-    """The world the fake arms move: ``"kinematic"`` (:class:`FakeWorld`) or ``"sim"``
-    (:class:`~tissuerl.hardware.sim_world.SimWorld`, the MuJoCo tissue)."""
+def make_world(kind: str = "kinematic", render: str = "raster") -> World:
+    """The world the fake arms move.
+
+    Args:
+        kind: ``"kinematic"`` (:class:`FakeWorld`) or ``"sim"``
+            (:class:`~tissuerl.hardware.fake.sim_world.SimWorld`, the MuJoCo tissue).
+        render: the sim world's camera, ``"raster"`` or ``"mujoco"``.
+
+    Raises:
+        ValueError: for another ``kind``.
+    """
     if kind == "kinematic":
         return FakeWorld()
     if kind == "sim":
-        from tissuerl.hardware.sim_world import SimWorld
+        from tissuerl.hardware.fake.sim_world import SimWorld
 
         return SimWorld(render=render)
     raise ValueError(f"unknown world {kind!r}: choose 'kinematic' or 'sim'")
@@ -265,7 +276,7 @@ def make_world(kind: str = "kinematic", render: str = "raster") -> FakeWorld | A
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line interface of the fake node."""
     p = argparse.ArgumentParser(
-        prog="python -m tissuerl.hardware.fake_raven", description=__doc__.split("\n")[0]
+        prog="python -m tissuerl.hardware.fake", description=__doc__.split("\n")[0]
     )
     p.add_argument("--state-version", choices=sorted(STATE_VERSIONS), default="current")
     p.add_argument("--rate", type=float, default=1000.0, help="state rate, Hz (robot: 1000)")

@@ -3,9 +3,10 @@
 The arm positions (microns, each arm in its own base frame) move the MuJoCo grippers of
 :class:`tissuerl.envs.TissueTask` through a fixed map to world metres; the physics advances
 with each camera frame; markers are the simulator's exact projections. The image is drawn
-from the simulated state with OpenCV (lattice, markers, grippers): MuJoCo's own renderer runs
-at about 0.5 frames per second on a CPU-only machine, too slow for a 30 Hz camera, so it is
-used only with ``render="mujoco"``.
+from the simulated state (its lattice nodes and markers) by
+:func:`tissuerl.vision.synthetic.render_scene`: MuJoCo's own renderer runs at about 0.5 frames
+per second on a CPU-only machine, too slow for a 30 Hz camera, so it is used only with
+``render="mujoco"``.
 """
 
 from __future__ import annotations
@@ -13,17 +14,16 @@ from __future__ import annotations
 import time
 from collections.abc import Collection
 
-import cv2
 import numpy as np
+
+from tissuerl.hardware.fake.world import hide_markers, marker_names
+from tissuerl.vision.synthetic import render_scene
 
 __all__ = ["SimWorld"]
 
-_SHIFT = 4  # fractional bits of OpenCV's drawing coordinates
-_SUBPX = 1 << _SHIFT
-
 
 class SimWorld:
-    """Arm microns -> simulated grippers; simulated markers and camera image.
+    """Arm microns -> simulated grippers; simulated markers and camera image (a :class:`World`).
 
     Args:
         config: a :class:`tissuerl.envs.TissueConfig` (default task if None).
@@ -113,17 +113,12 @@ class SimWorld:
         self, pos_um: np.ndarray | None = None, occluded: Collection[str] = ()
     ) -> np.ndarray:
         """Simulated wrists then tissue points, pixels ``[A + P, 2]``, NaN where occluded."""
-        out = np.concatenate([self.sim.wrist_px(), self.sim.tissue_px()])
-        for i, name in enumerate(self.marker_names()):
-            if name in occluded:
-                out[i] = np.nan
-        return out
+        markers = np.concatenate([self.sim.wrist_px(), self.sim.tissue_px()])
+        return hide_markers(markers, self.marker_names(), occluded)
 
     def marker_names(self) -> list[str]:
         """Names of the markers in the order of :meth:`markers`."""
-        return [f"wrist{a}" for a in range(self.num_arms)] + [
-            f"tissue{p}" for p in range(self.num_points)
-        ]
+        return marker_names(self.num_arms, self.num_points)
 
     def render(
         self, pos_um: np.ndarray | None = None, occluded: Collection[str] = ()
@@ -134,30 +129,13 @@ class SimWorld:
                 raise ValueError("occlusion is only drawn by the raster renderer")
             return self.sim.render()
         cam = self.sim.camera
-        img = np.full((cam.height, cam.width, 3), 60, dtype=np.uint8)
         xy = self.sim.node_xy()
         nodes = cam.project(np.c_[xy, np.full(len(xy), self._plane_z)])
         nx, ny = self.sim.scene.nodes
-        grid = np.round(nodes).astype(np.int32).reshape(ny, nx, 2)
-        hull = cv2.convexHull(grid.reshape(-1, 2))
-        cv2.fillConvexPoly(img, hull, (200, 120, 140))
-        for r in range(ny):
-            cv2.polylines(img, [grid[r]], False, (240, 160, 180), 1, cv2.LINE_AA)
-        for c in range(nx):
-            cv2.polylines(
-                img, [np.ascontiguousarray(grid[:, c])], False, (240, 160, 180), 1, cv2.LINE_AA
-            )
-        markers = self.markers(None, occluded)
-        names = self.marker_names()
-        for a in range(self.num_arms):
-            u, v = np.round(self.sim.camera.project(self.sim.mocap_pos()[a])).astype(int)
-            cv2.rectangle(img, (u - 12, v - 4), (u + 12, v + 40), (140, 140, 140), -1)
-        for i, (u, v) in enumerate(markers):
-            if names[i] in occluded or not np.isfinite(u):
-                continue
-            colour, radius = ((0, 0, 255), 7) if i < self.num_arms else ((0, 255, 0), 6)
-            # 4 fractional bits: the disc sits at the sub-pixel position (rounding to whole
-            # pixels would quantise every measurement the tracker makes by up to 0.5 px)
-            centre = (round(u * _SUBPX), round(v * _SUBPX))
-            cv2.circle(img, centre, radius * _SUBPX, colour, -1, cv2.LINE_AA, _SHIFT)
-        return img
+        shown = self.markers(None, occluded)
+        return render_scene(
+            shown[self.num_arms :],
+            shown[: self.num_arms],
+            size=(cam.width, cam.height),
+            sheet_px=nodes.reshape(ny, nx, 2),
+        )
