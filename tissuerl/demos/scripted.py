@@ -27,6 +27,7 @@ from tissuerl.vision.config import default_color_classes
 __all__ = [
     "ScriptedConfig",
     "ScriptedDemonstrator",
+    "ScriptedOperator",
     "ScriptedRecording",
     "record_scripted_demos",
     "spread_goals",
@@ -81,8 +82,60 @@ class ScriptedConfig:
             raise ValueError("ScriptedConfig needs 1 <= min_steps <= max_steps")
 
 
+class ScriptedOperator:
+    """The human side of a scripted demonstration: a wanted wrist move made to look operated.
+
+    Each :meth:`move` takes the move the operator wants and returns the one made: with
+    probability ``hesitate_prob`` a hesitation starts (both arms stop for ``hesitate_steps``
+    periods); otherwise the preferred speed drifts (a random walk inside ``speed_px``), each
+    arm's move is shortened to that speed and hand tremor is added. The simulated demonstrator
+    (:class:`ScriptedDemonstrator`) and the robot's (``tissuerl.hardware.env.record_ros_demos``)
+    both move through it.
+
+    Args:
+        config: ``speed_px``, ``speed_drift``, ``tremor_px``, ``hesitate_prob`` and
+            ``hesitate_steps`` are used.
+        rng: the operator's randomness (shared with the caller's other draws, in call order).
+
+    Examples:
+        >>> operator = ScriptedOperator(ScriptedConfig(), np.random.default_rng(0))
+        >>> operator.start()
+        >>> operator.move(np.array([[10.0, 0.0], [0.0, 0.0]])).shape  # pixels per period
+        (2, 2)
+    """
+
+    def __init__(self, config: ScriptedConfig, rng: np.random.Generator) -> None:
+        self.config, self.rng = config, rng
+        self.speed = float(np.mean(config.speed_px))
+        self.pause = 0
+
+    def start(self) -> None:
+        """Start a demonstration: a fresh preferred speed, no hesitation under way."""
+        self.speed = self.rng.uniform(*self.config.speed_px)
+        self.pause = 0
+
+    def move(self, wanted_px: np.ndarray) -> np.ndarray:
+        """The move made, pixels ``[A, 2]``, for the move ``wanted_px`` ``[A, 2]`` (pixels)."""
+        s = self.config
+        if self.pause == 0 and self.rng.random() < s.hesitate_prob:
+            self.pause = int(self.rng.integers(s.hesitate_steps[0], s.hesitate_steps[1] + 1))
+        if self.pause > 0:
+            self.pause -= 1
+            return np.zeros_like(wanted_px, dtype=np.float64)
+        lo, hi = s.speed_px
+        self.speed = float(
+            np.clip(self.speed + self.rng.normal(0, s.speed_drift * (hi - lo)), lo, hi)
+        )
+        norm = np.linalg.norm(wanted_px, axis=1, keepdims=True)
+        move = wanted_px * np.minimum(1.0, self.speed / np.maximum(norm, 1e-9))
+        return move + self.rng.normal(0.0, s.tremor_px, move.shape)
+
+
 def spread_goals(
-    task: TissueTask, num: int, rng: np.random.Generator, margin: float = 0.1
+    workspace_px: np.ndarray | TissueTask,
+    num: int,
+    rng: np.random.Generator,
+    margin: float = 0.1,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Start and goal wrist placements spread over the workspace, one pair per demonstration.
 
@@ -91,10 +144,17 @@ def spread_goals(
     demonstrations sweep the arms across their squares in different directions and
     combinations (together, apart, crossing).
 
+    Args:
+        workspace_px: per-arm squares ``[A, 2, 2]`` (``(u_min, v_min), (u_max, v_max)``),
+            pixels; or a task with ``workspace_px`` (a :class:`~tissuerl.envs.TissueTask`).
+        num: demonstrations.
+        rng: the draws (directions' jitter, reaches).
+        margin: fraction of each square's half-size kept free at its border.
+
     Returns:
         ``num`` pairs of ``(start, goal)`` wrist pixels, each ``[A, 2]``.
     """
-    ws = task.workspace_px
+    ws = np.asarray(getattr(workspace_px, "workspace_px", workspace_px), dtype=np.float64)
     centre = ws.mean(axis=1)
     half = (ws[:, 1] - ws[:, 0]) / 2 * (1 - margin)
     out = []
@@ -170,6 +230,7 @@ class ScriptedDemonstrator:
         self.scripted = scripted if scripted is not None else ScriptedConfig()
         self.seed = seed
         self.rng = np.random.default_rng(seed)
+        self.operator = ScriptedOperator(self.scripted, self.rng)
 
     # -- the operator --------------------------------------------------------------------------
     def jacobian(self) -> np.ndarray:
@@ -198,15 +259,12 @@ class ScriptedDemonstrator:
             sim.set_state(saved)
         return np.stack(cols, axis=1)
 
-    def _move(self, jac: np.ndarray, error: np.ndarray, speed: float) -> np.ndarray:
+    def _wanted(self, jac: np.ndarray, error: np.ndarray) -> np.ndarray:
+        """The wrist move ``[A, 2]`` pixels that damped least squares asks for (times gain)."""
         s = self.scripted
         jt = jac.T
         step = np.linalg.solve(jt @ jac + s.damping_px**2 * np.eye(jac.shape[1]), jt @ error)
-        move = s.gain * step.reshape(-1, 2)
-        norm = np.linalg.norm(move, axis=1, keepdims=True)
-        move = move * np.minimum(1.0, speed / np.maximum(norm, 1e-9))
-        move = move + self.rng.normal(0.0, s.tremor_px, move.shape)
-        return np.clip(move, -self.config.max_step_px, self.config.max_step_px)
+        return s.gain * step.reshape(-1, 2)
 
     # -- recording -------------------------------------------------------------------------
     def record(
@@ -259,23 +317,14 @@ class ScriptedDemonstrator:
         )
         with recorder:
             recorder.write(drv.render())
-            speed = self.rng.uniform(*s.speed_px)
-            pause, below, jac = 0, 0, None
+            self.operator.start()
+            below, jac = 0, None
             for step in range(s.max_steps):
                 if jac is None or (s.refresh_every and step % s.refresh_every == 0):
                     jac = self.jacobian()
                 error = (target - drv.tissue_px()).reshape(-1)
-                if pause == 0 and self.rng.random() < s.hesitate_prob:
-                    pause = int(self.rng.integers(s.hesitate_steps[0], s.hesitate_steps[1] + 1))
-                if pause > 0:
-                    move = np.zeros((cfg.num_arms, 2))
-                    pause -= 1
-                else:
-                    lo, hi = s.speed_px
-                    speed = float(
-                        np.clip(speed + self.rng.normal(0, s.speed_drift * (hi - lo)), lo, hi)
-                    )
-                    move = self._move(jac, error, speed)
+                move = self.operator.move(self._wanted(jac, error))
+                move = np.clip(move, -cfg.max_step_px, cfg.max_step_px)
                 commanded.append(move)
                 for frame in drv.step(move):
                     recorder.write(frame)

@@ -1,35 +1,28 @@
 """Demonstrations recorded on the robot, and driving its wrists to image positions.
 
-The robot (real, or ``python -m tissuerl.hardware.fake_raven``) records the demonstrations
-itself: a scripted operator drives the wrists through :class:`RavenEnv` and the camera frames
-are written by :class:`tissuerl.demos.DemoRecorder`, so they load like any demonstration.
+The robot (real, or ``python -m tissuerl.hardware.fake``) records the demonstrations itself:
+the scripted operator of the simulated demonstrations (:class:`tissuerl.demos.ScriptedOperator`,
+turning points from :func:`tissuerl.demos.spread_goals`) drives the wrists through
+:class:`RavenEnv` and the camera frames are written by :class:`tissuerl.demos.DemoRecorder`, so
+they load like any demonstration.
 """
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from tissuerl.hardware.raven_env import RavenEnv
-from tissuerl.hardware.robot import RavenConnectionError
+from tissuerl.hardware.env.raven_env import RavenEnv
+from tissuerl.hardware.ros.link import RavenConnectionError
+
+if TYPE_CHECKING:
+    from tissuerl.demos import DemoRecorder, ScriptedOperator
 
 __all__ = ["drive_to", "record_ros_demos"]
-
-
-def _spread(
-    start: np.ndarray, ws: np.ndarray, i: int, num: int, rng: np.random.Generator
-) -> np.ndarray:
-    """Demo ``i``'s turning point: arm ``a`` heads along ``2 pi (i + jitter) / num + a pi / 2``."""
-    centre, half = ws.mean(axis=1), (ws[:, 1] - ws[:, 0]) / 2
-    base = 2 * np.pi * (i + rng.uniform(-0.25, 0.25)) / max(num, 1)
-    goal = np.empty_like(start)
-    for a in range(len(start)):
-        d = np.array([np.cos(base + a * np.pi / 2), np.sin(base + a * np.pi / 2)])
-        goal[a] = centre[a] + rng.uniform(0.6, 0.9) * half[a] * d / np.abs(d).max()
-    return goal
 
 
 def record_ros_demos(
@@ -47,10 +40,11 @@ def record_ros_demos(
     """Record demonstrations on the robot: a scripted operator, seen by the camera topic.
 
     Demo ``i`` takes the wrists from where they are towards a turning point spread over the
-    workspace (directions as :func:`tissuerl.demos.spread_goals`) and back, at a drifting
-    speed with tremor and hesitations, one :class:`RavenEnv` step per control period. The
-    camera frame after each step is written by :class:`tissuerl.demos.DemoRecorder` (one frame
-    per period), with the tracker's first-frame labels as the sidecar's layout.
+    workspace (the goals of :func:`tissuerl.demos.spread_goals`) and back, at a drifting
+    speed with tremor and hesitations (:class:`tissuerl.demos.ScriptedOperator`), one
+    :class:`RavenEnv` step per control period. The camera frame after each step is written by
+    :class:`tissuerl.demos.DemoRecorder` (one frame per period), with the tracker's first-frame
+    labels as the sidecar's layout.
 
     Args:
         env: the connected robot env.
@@ -60,13 +54,13 @@ def record_ros_demos(
         seed: operator randomness.
         speed_px: range of the wrist speed, pixels per period.
         tremor_px: hand noise, pixels (standard deviation).
-        hesitate_prob: chance per step of a one-period stop.
+        hesitate_prob: chance per step of starting a hesitation (1 to 3 periods still).
         prefix: file name prefix.
 
     Returns:
         The video paths.
     """
-    from tissuerl.demos import DemoRecorder
+    from tissuerl.demos import DemoRecorder, ScriptedConfig, ScriptedOperator, spread_goals
     from tissuerl.vision import default_color_classes
 
     out_dir = Path(out_dir)
@@ -74,13 +68,13 @@ def record_ros_demos(
     cfg = env.config
     classes = default_color_classes(cfg.num_points, cfg.num_arms)
     ws = env.workspace_px.double().numpy()
-    lo, hi = ws[:, 0] + 2.0, ws[:, 1] - 2.0
+    style = ScriptedConfig(speed_px=speed_px, tremor_px=tremor_px, hesitate_prob=hesitate_prob)
+    operator = ScriptedOperator(style, rng)
+    goals = [goal for _, goal in spread_goals(ws, num_demos, rng)]
     paths = []
     home = env.reset()["robot_px"].double().numpy()
-    for i in range(num_demos):
+    for i, goal in enumerate(goals):
         obs = env.reset()
-        start = obs["robot_px"].double().numpy()
-        goal = _spread(start, ws, i, num_demos, rng)
         path = out_dir / f"{prefix}_{i:03d}.mkv"
         recorder = DemoRecorder(
             path,
@@ -91,31 +85,37 @@ def record_ros_demos(
             source="ros-camera",
             extra={"seed": seed, "turning_point_px": goal.tolist(), "steps": steps},
         )
-        speed = rng.uniform(*speed_px)
         with recorder:
-            recorder.write(env.camera.frame.image)
-            for k in range(steps):
-                wrist = env.camera.result.positions["robot"].astype(np.float64)
-                aim = goal if k < steps // 2 else start
-                if rng.random() < hesitate_prob:
-                    move = np.zeros_like(wrist)
-                else:
-                    speed = float(
-                        np.clip(speed + rng.normal(0, 0.25 * np.ptp(speed_px)), *speed_px)
-                    )
-                    delta = aim - wrist
-                    norm = np.linalg.norm(delta, axis=1, keepdims=True)
-                    move = delta * np.minimum(1.0, speed / np.maximum(norm, 1e-9))
-                    move = move + rng.normal(0.0, tremor_px, move.shape)
-                move = np.clip(wrist + move, lo, hi) - wrist
-                move = np.clip(move, -cfg.max_step_px, cfg.max_step_px)
-                _checked_step(env, move, f"recording {path.name}")
-                recorder.write(env.camera.frame.image)
+            _operate(env, operator, recorder, goal, steps, f"recording {path.name}")
         paths.append(path)
         print(f"robot demonstration {path.name}: {steps} periods", file=sys.stderr)
     # the task starts where the demonstrations did, not wherever the last one ended
     drive_to(env, home, 3, "returning after the demonstrations")
     return paths
+
+
+def _operate(
+    env: RavenEnv,
+    operator: ScriptedOperator,
+    recorder: DemoRecorder,
+    goal: np.ndarray,
+    steps: int,
+    during: str,
+) -> None:
+    """One demonstration: ``steps`` periods out to ``goal`` (pixels ``[A, 2]``) and back."""
+    cfg = env.config
+    ws = env.workspace_px.double().numpy()
+    lo, hi = ws[:, 0] + 2.0, ws[:, 1] - 2.0
+    start = env.camera.result.positions["robot"].astype(np.float64)
+    operator.start()
+    recorder.write(env.camera.frame.image)
+    for k in range(steps):
+        wrist = env.camera.result.positions["robot"].astype(np.float64)
+        aim = goal if k < steps // 2 else start
+        move = operator.move(aim - wrist)
+        move = np.clip(wrist + move, lo, hi) - wrist
+        _checked_step(env, np.clip(move, -cfg.max_step_px, cfg.max_step_px), during)
+        recorder.write(env.camera.frame.image)
 
 
 def drive_to(
