@@ -1,22 +1,23 @@
-"""The ROS backend of the examples: command-line options, the robot env, the dry run.
+"""The ROS backend of the examples: the robot env made from one config, and the dry run.
 
 ``examples/mbrl_raven.py --backend ros`` builds its env here: a :class:`RavenEnv` over a
-connected :class:`~tissuerl.hardware.robot.RavenLink`, the camera image topic and a
+connected :class:`~tissuerl.hardware.ros.RavenLink`, the camera image topic and a
 :class:`tissuerl.vision.MarkerTracker`, with the same TorchRL contract as the simulated
-``TissueEnv``. Demonstrations on the same robot are recorded by
-:mod:`tissuerl.hardware.robot_demos`.
+``TissueEnv``. Everything it needs to know is one frozen :class:`RosBackendConfig`; the
+examples turn their command-line flags into it (``examples/ros_options.py``). Demonstrations on
+the same robot are recorded by :mod:`tissuerl.hardware.env.demos`.
 
 Examples:
-    >>> parser = argparse.ArgumentParser()
-    >>> add_ros_arguments(parser)
-    >>> parser.parse_args(["--state-version", "2016"]).state_version
-    '2016'
+    >>> config = RosBackendConfig(master_uri="http://raven:11311", state_version="2016")
+    >>> config.topics.state
+    '/ravenstate'
+    >>> env = make_ros_env(config)  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
-import argparse
 import atexit
+import dataclasses
 import logging
 import os
 import time
@@ -25,14 +26,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from tissuerl.hardware.messages import STATE_VERSIONS
-from tissuerl.hardware.raven_env import RavenEnv, RavenEnvConfig
-from tissuerl.hardware.robot import RavenConnectionError, RavenTopics
-from tissuerl.hardware.robot_demos import drive_to
+from tissuerl.hardware.env.demos import drive_to
+from tissuerl.hardware.env.raven_env import RavenEnv, RavenEnvConfig
+from tissuerl.hardware.ros.link import RavenConnectionError, RavenTopics
+from tissuerl.hardware.ros.messages import STATE_VERSIONS
 
 __all__ = [
+    "RosBackendConfig",
     "RosTaskEnv",
-    "add_ros_arguments",
     "initial_layout",
     "make_ros_env",
     "parse_workspace",
@@ -41,80 +42,112 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-
-def add_ros_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the ``--backend ros`` options (master, topics, message version, safety, dry run)."""
-    g = parser.add_argument_group("ROS backend (--backend ros: a Raven II/IV or the fake node)")
-    g.add_argument(
-        "--ros-master-uri",
-        default=None,
-        help="ROS master, e.g. http://raven:11311 (default: $ROS_MASTER_URI)",
-    )
-    g.add_argument("--state-topic", default=RavenTopics.state, help="raven_state topic")
-    g.add_argument("--automove-topic", default=RavenTopics.automove, help="raven_automove topic")
-    g.add_argument("--image-topic", default="/camera/image_raw", help="sensor_msgs/Image topic")
-    g.add_argument(
-        "--state-version",
-        choices=sorted(STATE_VERSIONS),
-        default="current",
-        help="raven_state message: 'current', or '2016' for robots on code before Sept. 2016",
-    )
-    g.add_argument(
-        "--marker-topic",
-        default=None,
-        help="ground-truth markers (the fake node's /fake_raven/markers), used only to label "
-        "the first frame; default: wrists left to right, tissue points in raster order",
-    )
-    g.add_argument(
-        "--workspace",
-        default=None,
-        help="wrist squares 'u0,v0,u1,v1;...' in pixels, one per arm (default: a square of "
-        "--workspace-half-px around each wrist's start)",
-    )
-    g.add_argument("--workspace-half-px", type=float, default=45.0, help="pixels")
-    g.add_argument(
-        "--demo-steps",
-        type=int,
-        default=70,
-        help="control periods per robot demonstration (3 x 70 transitions pass the 200 of "
-        "warm-up, so the model also learns online from the first MPC action)",
-    )
-    g.add_argument(
-        "--connect-timeout", type=float, default=10.0, help="bound on each connection wait, s"
-    )
-    g.add_argument(
-        "--dry-run",
-        action="store_true",
-        help="connect, check message md5s, run level and tracking; move nothing, then exit",
-    )
-    return parser
+Box = tuple[tuple[float, float], tuple[float, float]]
 
 
-def parse_workspace(text: str, num_arms: int) -> tuple[tuple[tuple[float, float], ...], ...]:
-    """``'u0,v0,u1,v1;...'`` -> per arm ``((u_min, v_min), (u_max, v_max))`` pixels."""
+@dataclasses.dataclass(frozen=True)
+class RosBackendConfig:
+    """How to reach the robot and its camera over ROS 1.
+
+    Args:
+        master_uri: ROS master, e.g. ``"http://raven:11311"``; None: ``$ROS_MASTER_URI``.
+        state_topic: ``raven_state`` topic of ``r2_control``.
+        automove_topic: ``raven_automove`` topic.
+        image_topic: ``sensor_msgs/Image`` topic of the camera.
+        state_version: ``raven_state`` message version, a key of
+            :data:`~tissuerl.hardware.ros.messages.STATE_VERSIONS` (``"current"``, or
+            ``"2016"`` for robots on code before September 2016).
+        marker_topic: ground-truth markers (the fake node's ``/fake_raven/markers``), used only
+            to label the first frame; None: wrists left to right, tissue points in raster order.
+        workspace_px: each wrist's image square ``((u_min, v_min), (u_max, v_max))``, pixels,
+            one per arm; None: a square of ``workspace_half_px`` around each wrist's start.
+        workspace_half_px: half-size of those default squares, pixels.
+        connect_timeout_s: bound on each connection wait, seconds.
+        from_pixels: the env also returns the camera frame (``pixels``).
+    """
+
+    master_uri: str | None = None
+    state_topic: str = RavenTopics.state
+    automove_topic: str = RavenTopics.automove
+    image_topic: str = "/camera/image_raw"
+    state_version: str = "current"
+    marker_topic: str | None = None
+    workspace_px: tuple[Box, ...] | None = None
+    workspace_half_px: float = 45.0
+    connect_timeout_s: float = 10.0
+    from_pixels: bool = True
+
+    def __post_init__(self) -> None:
+        if self.state_version not in STATE_VERSIONS:
+            raise ValueError(
+                f"RosBackendConfig.state_version {self.state_version!r} is unknown: choose one "
+                f"of {sorted(STATE_VERSIONS)}"
+            )
+        if self.workspace_half_px <= 0 or self.connect_timeout_s <= 0:
+            raise ValueError(
+                "RosBackendConfig: workspace_half_px and connect_timeout_s must be positive"
+            )
+        if self.workspace_px is not None:
+            boxes = tuple(
+                ((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])))
+                for lo, hi in self.workspace_px
+            )
+            for lo, hi in boxes:
+                if not (lo[0] < hi[0] and lo[1] < hi[1]):
+                    raise ValueError(
+                        f"RosBackendConfig.workspace_px: each square needs min < max, got {lo, hi}"
+                    )
+            object.__setattr__(self, "workspace_px", boxes)  # a hashable, exact copy
+
+    @property
+    def topics(self) -> RavenTopics:
+        """The robot's topic names."""
+        return RavenTopics(state=self.state_topic, automove=self.automove_topic)
+
+
+def parse_workspace(text: str, num_arms: int | None = None) -> tuple[Box, ...]:
+    """The text form ``'u0,v0,u1,v1;...'`` of wrist squares -> per arm ``((u_min, v_min),
+    (u_max, v_max))`` pixels (the command line's ``--workspace``).
+
+    Args:
+        text: one ``u_min,v_min,u_max,v_max`` per arm, separated by ``;``.
+        num_arms: the number of squares required; None: any.
+
+    Raises:
+        ValueError: for a square without four numbers, or another number of squares.
+
+    Examples:
+        >>> parse_workspace("180,230,270,320; 372,231,462,321", 2)[1]
+        ((372.0, 231.0), (462.0, 321.0))
+    """
     boxes = []
     for part in (p for p in text.split(";") if p.strip()):
         vals = [float(x) for x in part.split(",")]
         if len(vals) != 4:
-            raise ValueError(f"--workspace: each arm needs 'u_min,v_min,u_max,v_max', got {part!r}")
+            raise ValueError(f"workspace: each arm needs 'u_min,v_min,u_max,v_max', got {part!r}")
         boxes.append(((vals[0], vals[1]), (vals[2], vals[3])))
-    if len(boxes) != num_arms:
-        raise ValueError(f"--workspace: {num_arms} boxes needed (one per arm), got {len(boxes)}")
+    if num_arms is not None and len(boxes) != num_arms:
+        raise ValueError(f"workspace: {num_arms} boxes needed (one per arm), got {len(boxes)}")
     return tuple(boxes)
 
 
-def _use_master(args: argparse.Namespace) -> None:
+def _as_config(config: Any) -> RosBackendConfig:
+    if isinstance(config, RosBackendConfig):
+        return config
+    from tissuerl.hardware.env._cli import config_from_namespace  # deprecated, one release
+
+    return config_from_namespace(config)
+
+
+def _use_master(config: RosBackendConfig) -> None:
     # rospy reads the master URI from the environment when the node starts
-    if getattr(args, "ros_master_uri", None):
-        os.environ["ROS_MASTER_URI"] = args.ros_master_uri
+    if config.master_uri:
+        os.environ["ROS_MASTER_URI"] = config.master_uri
     if "ROS_MASTER_URI" not in os.environ:
         raise RavenConnectionError(
-            "no ROS master given: pass --ros-master-uri http://HOST:11311 or set ROS_MASTER_URI"
+            "no ROS master given: set RosBackendConfig.master_uri (--ros-master-uri "
+            "http://HOST:11311) or ROS_MASTER_URI"
         )
-
-
-def _topics(args: argparse.Namespace) -> RavenTopics:
-    return RavenTopics(state=args.state_topic, automove=args.automove_topic)
 
 
 def initial_layout(
@@ -208,27 +241,27 @@ def _tracker(config: RavenEnvConfig) -> Any:
     return MarkerTracker(TrackerConfig(classes=classes))
 
 
-def _first_frame(camera: Any, args: argparse.Namespace) -> Any:
-    frame = camera.read(timeout_s=args.connect_timeout)
+def _first_frame(camera: Any, config: RosBackendConfig) -> Any:
+    frame = camera.read(timeout_s=config.connect_timeout_s)
     if frame is None:
         raise RavenConnectionError(
-            f"no image on {args.image_topic} within {args.connect_timeout:.1f} s: is the camera "
-            "driver running and publishing sensor_msgs/Image?"
+            f"no image on {config.image_topic} within {config.connect_timeout_s:.1f} s: is the "
+            "camera driver running and publishing sensor_msgs/Image?"
         )
     return frame
 
 
-def _label(camera: Any, tracker: Any, args: argparse.Namespace, num_arms: int) -> np.ndarray:
+def _label(camera: Any, tracker: Any, config: RosBackendConfig, num_arms: int) -> np.ndarray:
     """Reset the tracker on the first frame; returns the wrists' pixels ``[A, 2]``."""
-    from tissuerl.hardware.camera import MarkerTopicSource
+    from tissuerl.hardware.ros.camera import MarkerTopicSource
 
-    frame = _first_frame(camera, args)
+    frame = _first_frame(camera, config)
     markers = None
-    if args.marker_topic:
-        with MarkerTopicSource(args.marker_topic, num_arms=num_arms) as truth:
-            markers = truth.markers(timeout_s=args.connect_timeout)
+    if config.marker_topic:
+        with MarkerTopicSource(config.marker_topic, num_arms=num_arms) as truth:
+            markers = truth.markers(timeout_s=config.connect_timeout_s)
         if markers is None:
-            raise RavenConnectionError(f"no message on --marker-topic {args.marker_topic}")
+            raise RavenConnectionError(f"no message on the marker topic {config.marker_topic}")
     layout = initial_layout(frame.image, tracker, markers=markers, num_arms=num_arms)
     tracker.reset(expected=layout)
     result = tracker.track(frame.image)
@@ -239,55 +272,68 @@ def _label(camera: Any, tracker: Any, args: argparse.Namespace, num_arms: int) -
     return np.asarray(result.positions["robot"], dtype=np.float64)
 
 
-def make_ros_env(args: argparse.Namespace, config: RavenEnvConfig | None = None) -> RosTaskEnv:
+def _workspace(config: RosBackendConfig, wrist_px: np.ndarray) -> tuple[Box, ...]:
+    """The configured squares, or squares of ``workspace_half_px`` around the wrists."""
+    if config.workspace_px is not None:
+        if len(config.workspace_px) != len(wrist_px):
+            raise ValueError(
+                f"RosBackendConfig.workspace_px has {len(config.workspace_px)} squares for "
+                f"{len(wrist_px)} arms: give one per arm"
+            )
+        return config.workspace_px
+    h = config.workspace_half_px
+    return tuple(((u - h, v - h), (u + h, v + h)) for u, v in wrist_px.tolist())
+
+
+def make_ros_env(
+    config: RosBackendConfig | Any = None, task_config: RavenEnvConfig | None = None
+) -> RosTaskEnv:
     """Connect to the robot and the camera and return the calibrated env.
 
     The link, camera and node are freed by ``env.close()`` (also registered with ``atexit``,
     so an exception or Ctrl-C still leaves the robot holding, not drifting).
 
     Args:
-        args: parsed options of :func:`add_ros_arguments` (plus ``no_video``, optional).
-        config: task settings.
+        config: where the robot and camera are (default ``RosBackendConfig()``). An
+            ``argparse.Namespace`` of the old ``add_ros_arguments`` is still accepted for one
+            release (deprecated).
+        task_config: task settings.
 
     Raises:
         RavenConnectionError: no master, robot, camera or markers in time.
         RavenVersionError: the robot's ``raven_state`` is another version.
     """
-    from tissuerl.hardware.camera import RosImageSource
-    from tissuerl.hardware.robot import RavenLink, ensure_node
-    from tissuerl.hardware.safety import SafetyLimits
+    from tissuerl.hardware.control.safety import SafetyLimits
+    from tissuerl.hardware.ros.camera import RosImageSource
+    from tissuerl.hardware.ros.link import RavenLink, ensure_node
 
-    config = config if config is not None else RavenEnvConfig()
-    _use_master(args)
+    ros = _as_config(RosBackendConfig() if config is None else config)
+    task = task_config if task_config is not None else RavenEnvConfig()
+    _use_master(ros)
     ensure_node("tissuerl_mbrl")
-    camera = RosImageSource(args.image_topic)
+    camera = RosImageSource(ros.image_topic)
     owned: list[Any] = [camera]
     try:
-        tracker = _tracker(config)
-        wrist = _label(camera, tracker, args, config.num_arms)
-        if args.workspace:
-            workspace = parse_workspace(args.workspace, config.num_arms)
-        else:
-            h = args.workspace_half_px
-            workspace = tuple(((u - h, v - h), (u + h, v + h)) for u, v in wrist.tolist())
+        tracker = _tracker(task)
+        workspace = _workspace(ros, _label(camera, tracker, ros, task.num_arms))
         # A loaded machine delays frames and state messages: limits as in the fake-robot tests.
         limits = SafetyLimits(workspace_px=workspace, state_timeout_s=0.25, tracking_timeout_s=0.5)
         link = RavenLink(
-            state_version=args.state_version,
-            topics=_topics(args),
+            state_version=ros.state_version,
+            topics=ros.topics,
             limits=limits,
-            connect_timeout_s=args.connect_timeout,
-            num_arms=config.num_arms,
+            connect_timeout_s=ros.connect_timeout_s,
+            num_arms=task.num_arms,
         )
         link.connect()
         owned.insert(0, link)  # the link stops first (its last message holds the robot)
-        _wait_pedal_down(link, args.connect_timeout)
+        _wait_pedal_down(link, ros.connect_timeout_s)
         env = RosTaskEnv(
             link,
             camera,
             tracker,
-            config=config,
-            from_pixels=not getattr(args, "no_video", False),
+            config=task,
+            from_pixels=ros.from_pixels,
             owned=tuple(owned),
         )
     except BaseException:
@@ -300,7 +346,7 @@ def make_ros_env(args: argparse.Namespace, config: RavenEnvConfig | None = None)
 
 def _wait_pedal_down(link: Any, timeout_s: float) -> None:
     """Increments are applied only in PEDAL_DN: wait for it, else say what to do."""
-    from tissuerl.hardware.messages import RunLevel
+    from tissuerl.hardware.control.safety import RunLevel
 
     deadline = time.monotonic() + timeout_s
     while link.state is None or link.state.runlevel != RunLevel.PEDAL_DN:
@@ -313,36 +359,43 @@ def _wait_pedal_down(link: Any, timeout_s: float) -> None:
         time.sleep(0.05)
 
 
-def run_dry(args: argparse.Namespace, config: RavenEnvConfig | None = None) -> int:
-    """``--dry-run``: check the master, message md5s, run level and wrist tracking; move nothing.
+def run_dry(
+    config: RosBackendConfig | Any = None, task_config: RavenEnvConfig | None = None
+) -> int:
+    """Check the master, message md5s, run level and wrist tracking; move nothing.
 
     Prints the report. Nothing is published on the automove topic.
+
+    Args:
+        config: where the robot and camera are (an ``argparse.Namespace`` is deprecated).
+        task_config: task settings (the marker counts).
 
     Returns:
         0 when a real run may start, 1 otherwise (the problems are printed).
     """
-    from tissuerl.hardware.camera import RosImageSource
-    from tissuerl.hardware.dry_run import dry_run
-    from tissuerl.hardware.raven_env import TrackedCamera
-    from tissuerl.hardware.robot import ensure_node
+    from tissuerl.hardware.env.raven_env import TrackedCamera
+    from tissuerl.hardware.ros.camera import RosImageSource
+    from tissuerl.hardware.ros.dry_run import dry_run
+    from tissuerl.hardware.ros.link import ensure_node
 
-    config = config if config is not None else RavenEnvConfig()
-    _use_master(args)
+    ros = _as_config(RosBackendConfig() if config is None else config)
+    task = task_config if task_config is not None else RavenEnvConfig()
+    _use_master(ros)
     ensure_node("tissuerl_dry_run")
     extra: list[str] = []
-    with RosImageSource(args.image_topic) as camera:
-        tracker = _tracker(config)
+    with RosImageSource(ros.image_topic) as camera:
+        tracker = _tracker(task)
         measure = None
         try:
-            _label(camera, tracker, args, config.num_arms)
+            _label(camera, tracker, ros, task.num_arms)
             measure = TrackedCamera(camera, tracker)
         except RavenConnectionError as exc:
             extra.append(str(exc))
         report = dry_run(
-            state_version=args.state_version,
-            topics=_topics(args),
+            state_version=ros.state_version,
+            topics=ros.topics,
             measure=measure,
-            timeout_s=args.connect_timeout,
+            timeout_s=ros.connect_timeout_s,
         )
     report.problems.extend(extra)
     print(report.summary())
