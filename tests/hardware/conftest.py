@@ -103,7 +103,7 @@ def ros_master(tmp_path_factory: pytest.TempPathFactory):
 @pytest.fixture(scope="session")
 def ros_node(ros_master: str) -> str:
     """This test process's one ROS node (rospy allows a single ``init_node`` per process)."""
-    from tissuerl.hardware.robot import ensure_node
+    from tissuerl.hardware.ros.link import ensure_node
 
     ensure_node("tissuerl_test")
     return ros_master

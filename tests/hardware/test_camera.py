@@ -7,11 +7,11 @@ import time
 import numpy as np
 import pytest
 
-from tissuerl.hardware.fake_world import FakeWorld
+from tissuerl.hardware.fake.kinematic_world import FakeWorld
 
 sensor_msgs = pytest.importorskip("sensor_msgs.msg", reason="needs Debian's python3-sensor-msgs")
 
-from tissuerl.hardware.camera import ImageEncodingError, decode_image, taken_s  # noqa: E402
+from tissuerl.hardware.ros.camera import ImageEncodingError, decode_image, taken_s  # noqa: E402
 
 
 def image_msg(rgb: np.ndarray, encoding: str, pad: int = 0):
@@ -64,7 +64,7 @@ def test_fake_world_draws_markers_where_it_reports_them() -> None:
     for (u, v), colour in zip(markers, [(0, 0, 255)] * 2 + [(0, 255, 0)] * 4, strict=True):
         np.testing.assert_array_equal(img[round(v), round(u)], colour)
     # drawn at sub-pixel positions: the tracker's centroids are the reported pixels (0.53 px
-    # off when the discs were drawn at whole pixels; 0.09 px at most over 40 random poses)
+    # off when the discs were drawn at whole pixels; 0.06 px at most over 40 random poses)
     from tissuerl.vision import MarkerTracker
 
     tracker = MarkerTracker()
@@ -87,7 +87,7 @@ def test_taken_s_moves_a_stamp_onto_the_monotonic_clock() -> None:
 @pytest.mark.ros
 def test_ground_truth_markers_carry_the_time_of_their_image(start_fake_raven) -> None:
     """The marker topic is stamped like the image it belongs to; both come out on one clock."""
-    from tissuerl.hardware.camera import MarkerTopicSource, RosImageSource
+    from tissuerl.hardware.ros.camera import MarkerTopicSource, RosImageSource
 
     start_fake_raven("--camera-rate", "2")  # exposures 0.5 s apart: the pairs below are one each
     with RosImageSource() as camera, MarkerTopicSource() as markers:
@@ -105,7 +105,7 @@ def test_ground_truth_markers_carry_the_time_of_their_image(start_fake_raven) ->
 @pytest.mark.ros
 @pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "mono8"])
 def test_ros_image_source_reads_the_fake_camera(start_fake_raven, encoding: str) -> None:
-    from tissuerl.hardware.camera import MarkerTopicSource, RosImageSource
+    from tissuerl.hardware.ros.camera import MarkerTopicSource, RosImageSource
 
     start_fake_raven("--image-encoding", encoding, "--rate", "200")
     world = FakeWorld()
@@ -128,7 +128,7 @@ def test_ros_image_source_reads_the_fake_camera(start_fake_raven, encoding: str)
 @pytest.mark.ros
 def test_the_camera_topic_records_as_a_demonstration(start_fake_raven, tmp_path) -> None:
     from tissuerl.demos import Demonstration, record_source
-    from tissuerl.hardware.camera import RosImageSource
+    from tissuerl.hardware.ros.camera import RosImageSource
     from tissuerl.vision import FrameSource, default_color_classes
 
     start_fake_raven()

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from tissuerl.hardware.safety import SafetyLimits
+from tissuerl.hardware.control.safety import SafetyLimits
 
 pytestmark = pytest.mark.ros
 
@@ -44,8 +44,8 @@ class Driver(threading.Thread):
 @pytest.fixture
 def driven(start_fake_raven):
     """A fake Raven, a connected link and a running driver; yields (fake, link)."""
-    from tissuerl.hardware.camera import MarkerTopicSource
-    from tissuerl.hardware.robot import RavenLink
+    from tissuerl.hardware.ros.camera import MarkerTopicSource
+    from tissuerl.hardware.ros.link import RavenLink
 
     fake = start_fake_raven()
     with MarkerTopicSource() as markers, RavenLink(limits=LIMITS) as link:

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("genpy", reason="needs Debian's python3-genpy")
 
-from tissuerl.hardware.messages import (  # noqa: E402
+from tissuerl.hardware.ros.messages import (  # noqa: E402
     EXPECTED_MD5,
     RunLevel,
     load_raven_messages,

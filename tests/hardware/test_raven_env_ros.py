@@ -16,10 +16,10 @@ WORKSPACE_PX = (((182.0, 260.0), (262.0, 340.0)), ((382.0, 260.0), (462.0, 340.0
 @pytest.fixture
 def raven_env(start_fake_raven):
     vision = pytest.importorskip("tissuerl.vision")
-    from tissuerl.hardware.camera import MarkerTopicSource, RosImageSource
-    from tissuerl.hardware.raven_env import RavenEnv, RavenEnvConfig
-    from tissuerl.hardware.robot import RavenLink
-    from tissuerl.hardware.safety import SafetyLimits
+    from tissuerl.hardware.control.safety import SafetyLimits
+    from tissuerl.hardware.env.raven_env import RavenEnv, RavenEnvConfig
+    from tissuerl.hardware.ros.camera import MarkerTopicSource, RosImageSource
+    from tissuerl.hardware.ros.link import RavenLink
 
     fake = start_fake_raven()
     with RosImageSource() as camera, MarkerTopicSource() as truth:

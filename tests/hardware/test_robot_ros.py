@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from tissuerl.hardware.messages import RunLevel
-from tissuerl.hardware.safety import SafetyLimits
+from tissuerl.hardware.control.safety import SafetyLimits
+from tissuerl.hardware.ros.messages import RunLevel
 
 pytestmark = pytest.mark.ros
 
@@ -24,7 +24,7 @@ def received_sum(fake) -> np.ndarray:
 
 
 def test_connect_follows_state_in_microns(start_fake_raven) -> None:
-    from tissuerl.hardware.robot import RavenLink
+    from tissuerl.hardware.ros.link import RavenLink
 
     start_fake_raven("--camera-rate", "0")
     with RavenLink(limits=NO_CAMERA) as link:
@@ -37,7 +37,7 @@ def test_connect_follows_state_in_microns(start_fake_raven) -> None:
 
 
 def test_increments_carry_remainders_and_identity_rotation(start_fake_raven) -> None:
-    from tissuerl.hardware.robot import RavenLink
+    from tissuerl.hardware.ros.link import RavenLink
 
     fake = start_fake_raven("--camera-rate", "0")
     step = np.array([[100.3, -50.7, 0.25], [-33.9, 0.0, 77.7]])
@@ -56,7 +56,7 @@ def test_increments_carry_remainders_and_identity_rotation(start_fake_raven) -> 
 
 
 def test_large_moves_are_split_under_the_cap_and_paced(start_fake_raven) -> None:
-    from tissuerl.hardware.robot import RavenLink
+    from tissuerl.hardware.ros.link import RavenLink
 
     fake = start_fake_raven("--camera-rate", "0")
     with RavenLink(
@@ -74,7 +74,7 @@ def test_large_moves_are_split_under_the_cap_and_paced(start_fake_raven) -> None
 
 
 def test_heartbeats_keep_the_robot_engaged(start_fake_raven) -> None:
-    from tissuerl.hardware.robot import RavenLink
+    from tissuerl.hardware.ros.link import RavenLink
 
     fake = start_fake_raven("--camera-rate", "0", "--heartbeat-timeout", "0.8")
     with RavenLink(limits=NO_CAMERA, heartbeat_s=0.3) as link:
@@ -86,7 +86,7 @@ def test_heartbeats_keep_the_robot_engaged(start_fake_raven) -> None:
 
 
 def test_without_heartbeats_the_fake_disengages_and_the_link_holds(start_fake_raven) -> None:
-    from tissuerl.hardware.robot import RavenLink
+    from tissuerl.hardware.ros.link import RavenLink
 
     fake = start_fake_raven("--camera-rate", "0", "--heartbeat-timeout", "0.5")
     with RavenLink(limits=NO_CAMERA, heartbeat_s=60.0) as link:
@@ -101,7 +101,7 @@ def test_without_heartbeats_the_fake_disengages_and_the_link_holds(start_fake_ra
 
 
 def test_wrong_message_version_is_reported_not_hung(start_fake_raven) -> None:
-    from tissuerl.hardware.robot import RavenLink, RavenVersionError
+    from tissuerl.hardware.ros.link import RavenLink, RavenVersionError
 
     start_fake_raven("--camera-rate", "0", "--state-version", "2016")
     t0 = time.monotonic()
@@ -117,7 +117,7 @@ def test_wrong_message_version_is_reported_not_hung(start_fake_raven) -> None:
 
 
 def test_no_robot_is_a_bounded_connection_error(ros_node) -> None:
-    from tissuerl.hardware.robot import RavenConnectionError, RavenLink, RavenTopics
+    from tissuerl.hardware.ros.link import RavenConnectionError, RavenLink, RavenTopics
 
     t0 = time.monotonic()
     with pytest.raises(RavenConnectionError, match="is r2_control running"):
@@ -127,8 +127,8 @@ def test_no_robot_is_a_bounded_connection_error(ros_node) -> None:
 
 CTRL_C_SCRIPT = """
 import sys, time, numpy as np
-from tissuerl.hardware.robot import RavenLink
-from tissuerl.hardware.safety import SafetyLimits
+from tissuerl.hardware.ros.link import RavenLink
+from tissuerl.hardware.control.safety import SafetyLimits
 with RavenLink(limits=SafetyLimits(require_tracking=False, max_step_um=20.0), rate_hz=100) as link:
     link.command(np.array([[20000.0, 0, 0], [0, 0, 0]]))  # 10 s of motion at 100 x 20 um/s
     print("moving", flush=True)
@@ -168,8 +168,8 @@ def test_ctrl_c_stops_motion_and_exits_cleanly(start_fake_raven) -> None:
 
 
 def test_dry_run_checks_everything_and_sends_nothing(start_fake_raven) -> None:
-    from tissuerl.hardware.camera import MarkerTopicSource
-    from tissuerl.hardware.dry_run import dry_run
+    from tissuerl.hardware.ros.camera import MarkerTopicSource
+    from tissuerl.hardware.ros.dry_run import dry_run
 
     fake = start_fake_raven()
     with MarkerTopicSource() as markers:

@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tissuerl.hardware.messages import RunLevel
-from tissuerl.hardware.safety import SafetyInputs, SafetyLimits, SafetyMonitor, max_fraction_inside
+from tissuerl.hardware.control.safety import (
+    SafetyInputs,
+    SafetyLimits,
+    SafetyMonitor,
+    max_fraction_inside,
+)
+from tissuerl.hardware.ros.messages import RunLevel
 
 BOX_UM = (((-1000.0, -1000.0, -1000.0), (1000.0, 1000.0, 1000.0)),) * 2
 SQUARE_PX = (((100.0, 100.0), (200.0, 200.0)),) * 2

@@ -7,8 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from tissuerl.hardware.fake_world import FakeWorld
-from tissuerl.hardware.servo import ImageJacobian, ServoConfig, VisualServo
+from tissuerl.hardware.control.servo import ImageJacobian, ServoConfig, VisualServo
+from tissuerl.hardware.fake.kinematic_world import FakeWorld
 
 
 class KinematicLink:

@@ -7,9 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from tissuerl.hardware.fake_world import FakeWorld
-from tissuerl.hardware.safety import SafetyLimits
-from tissuerl.hardware.servo import ServoConfig
+from tissuerl.hardware.control.safety import SafetyLimits
+from tissuerl.hardware.control.servo import ServoConfig
+from tissuerl.hardware.fake.kinematic_world import FakeWorld
 
 pytestmark = pytest.mark.ros
 
@@ -18,9 +18,9 @@ BOX_UM = (((-36_000.0, 6_000.0, -86_000.0), (-24_000.0, 18_000.0, -74_000.0)),) 
 
 
 def servo_session(start_fake_raven, *fake_args: str, period_s: float = 0.5):
-    from tissuerl.hardware.camera import MarkerTopicSource
-    from tissuerl.hardware.robot import RavenLink
-    from tissuerl.hardware.servo import VisualServo
+    from tissuerl.hardware.control.servo import VisualServo
+    from tissuerl.hardware.ros.camera import MarkerTopicSource
+    from tissuerl.hardware.ros.link import RavenLink
 
     fake = start_fake_raven(*fake_args)
     markers = MarkerTopicSource()

@@ -12,7 +12,7 @@ pytestmark = pytest.mark.ros
 
 def test_sim_world_follows_the_arms() -> None:
     pytest.importorskip("tissuerl.envs")
-    from tissuerl.hardware.sim_world import SimWorld
+    from tissuerl.hardware.fake.sim_world import SimWorld
 
     world = SimWorld()
     start = world.markers()
@@ -30,11 +30,11 @@ def test_sim_world_follows_the_arms() -> None:
 def test_servo_through_sim_camera_and_marker_tracker(start_fake_raven) -> None:
     pytest.importorskip("tissuerl.envs")
     vision = pytest.importorskip("tissuerl.vision")
-    from tissuerl.hardware.camera import MarkerTopicSource, RosImageSource
-    from tissuerl.hardware.robot import RavenLink
-    from tissuerl.hardware.safety import SafetyLimits
-    from tissuerl.hardware.servo import ServoConfig, VisualServo
-    from tissuerl.hardware.sim_world import SimWorld
+    from tissuerl.hardware.control.safety import SafetyLimits
+    from tissuerl.hardware.control.servo import ServoConfig, VisualServo
+    from tissuerl.hardware.fake.sim_world import SimWorld
+    from tissuerl.hardware.ros.camera import MarkerTopicSource, RosImageSource
+    from tissuerl.hardware.ros.link import RavenLink
 
     world = SimWorld()
     fake = start_fake_raven("--world", "sim", timeout_s=120.0)  # builds the MuJoCo scene

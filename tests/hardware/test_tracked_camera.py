@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tissuerl.hardware.camera import Frame
-from tissuerl.hardware.fake_world import FakeWorld
+from tissuerl.hardware.fake.kinematic_world import FakeWorld
+from tissuerl.hardware.ros.camera import Frame
 
 vision = pytest.importorskip("tissuerl.vision")
 pytest.importorskip("torchrl")
 
-from tissuerl.hardware.raven_env import TrackedCamera  # noqa: E402
+from tissuerl.hardware.env.raven_env import TrackedCamera  # noqa: E402
 
 
 class ListCamera:

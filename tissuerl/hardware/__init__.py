@@ -1,8 +1,20 @@
 """The Raven II/IV over ROS 1: robot link, camera topic, visual servoing, safety, fake robot.
 
+Subpackages, each depending only on those listed after it (``lint-imports`` checks it):
+
+- :mod:`tissuerl.hardware.env`: the robot as a TorchRL env (:class:`RavenEnv`), demonstrations
+  recorded on it and the examples' ROS backend (:func:`~tissuerl.hardware.env.make_ros_env`).
+- :mod:`tissuerl.hardware.fake`: the fake Raven node (``python -m tissuerl.hardware.fake``)
+  and the worlds behind it (:class:`World`: a kinematic toy, or the simulated tissue).
+- :mod:`tissuerl.hardware.ros`: the ROS 1 side: message classes, the :class:`RavenLink`
+  client, camera topic sources, bounded graph look-ups and the dry run.
+- :mod:`tissuerl.hardware.control`: pure NumPy control: the visual servo and the safety checks.
+
 Nothing here imports ``rospy`` at import time: names load from their submodules on first use
 (rospy allows one node per process and is only importable under Debian's Python, so
-``import tissuerl`` and ``import tissuerl.hardware`` must stay free of it).
+``import tissuerl`` and ``import tissuerl.hardware`` must stay free of it). The flat module
+paths of earlier releases (``tissuerl.hardware.robot``, ...) still import, with a
+``DeprecationWarning`` (see :mod:`tissuerl.hardware._moved`).
 
 Examples:
     >>> from tissuerl.hardware import SafetyLimits, SafetyMonitor  # no ROS needed
@@ -12,13 +24,13 @@ Examples:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from tissuerl.hardware import _moved
+from tissuerl.hardware._lazy import lazy_exports
 
 __all__ = [
-    "DryRunReport",
     "EXPECTED_MD5",
     "STATE_VERSIONS",
+    "DryRunReport",
     "FakeWorld",
     "FakeWorldConfig",
     "Frame",
@@ -33,66 +45,67 @@ __all__ = [
     "RavenState",
     "RavenTopics",
     "RavenVersionError",
+    "RosBackendConfig",
     "RosImageSource",
     "RunLevel",
     "SafetyEvent",
     "SafetyInputs",
-    "SimWorld",
-    "TrackedCamera",
     "SafetyLimits",
     "SafetyMonitor",
     "ServoConfig",
     "ServoResult",
+    "SimWorld",
+    "TrackedCamera",
     "VisualServo",
+    "World",
     "decode_image",
     "dry_run",
     "load_raven_messages",
+    "make_ros_env",
     "probe_publishers",
+    "record_ros_demos",
+    "run_dry",
 ]
 
 _WHERE = {
-    "DryRunReport": "dry_run",
-    "dry_run": "dry_run",
-    "EXPECTED_MD5": "messages",
-    "STATE_VERSIONS": "messages",
-    "RavenMessages": "messages",
-    "RavenState": "messages",
-    "RunLevel": "messages",
-    "load_raven_messages": "messages",
-    "FakeWorld": "fake_world",
-    "FakeWorldConfig": "fake_world",
-    "Frame": "camera",
-    "ImageEncodingError": "camera",
-    "MarkerTopicSource": "camera",
-    "RosImageSource": "camera",
-    "decode_image": "camera",
-    "ImageJacobian": "servo",
-    "ServoConfig": "servo",
-    "ServoResult": "servo",
-    "VisualServo": "servo",
-    "RavenConnectionError": "robot",
-    "RavenLink": "robot",
-    "RavenTopics": "robot",
-    "RavenVersionError": "robot",
-    "SafetyEvent": "robot",
-    "SafetyInputs": "safety",
-    "SafetyLimits": "safety",
-    "SafetyMonitor": "safety",
-    "probe_publishers": "graph",
-    "RavenEnv": "raven_env",
-    "RavenEnvConfig": "raven_env",
-    "TrackedCamera": "raven_env",
-    "SimWorld": "sim_world",
+    "ImageJacobian": "control.servo",
+    "ServoConfig": "control.servo",
+    "ServoResult": "control.servo",
+    "VisualServo": "control.servo",
+    "RunLevel": "control.safety",
+    "SafetyInputs": "control.safety",
+    "SafetyLimits": "control.safety",
+    "SafetyMonitor": "control.safety",
+    "EXPECTED_MD5": "ros.messages",
+    "STATE_VERSIONS": "ros.messages",
+    "RavenMessages": "ros.messages",
+    "RavenState": "ros.messages",
+    "load_raven_messages": "ros.messages",
+    "probe_publishers": "ros.graph",
+    "RavenConnectionError": "ros.link",
+    "RavenLink": "ros.link",
+    "RavenTopics": "ros.link",
+    "RavenVersionError": "ros.link",
+    "SafetyEvent": "ros.link",
+    "Frame": "ros.camera",
+    "ImageEncodingError": "ros.camera",
+    "MarkerTopicSource": "ros.camera",
+    "RosImageSource": "ros.camera",
+    "decode_image": "ros.camera",
+    "DryRunReport": "ros.dry_run",
+    "dry_run": "ros.dry_run",
+    "World": "fake.world",
+    "FakeWorld": "fake.kinematic_world",
+    "FakeWorldConfig": "fake.kinematic_world",
+    "SimWorld": "fake.sim_world",
+    "RavenEnv": "env.raven_env",
+    "RavenEnvConfig": "env.raven_env",
+    "TrackedCamera": "env.raven_env",
+    "record_ros_demos": "env.demos",
+    "RosBackendConfig": "env.backend",
+    "make_ros_env": "env.backend",
+    "run_dry": "env.backend",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _WHERE:
-        raise AttributeError(f"module 'tissuerl.hardware' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"tissuerl.hardware.{_WHERE[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+_moved.install()
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)

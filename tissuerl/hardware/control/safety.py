@@ -7,16 +7,28 @@ sent (possibly reduced, or zero to hold) with the reason when it differs from th
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from tissuerl.hardware.messages import RunLevel
-
-__all__ = ["SafetyInputs", "SafetyLimits", "SafetyMonitor", "max_fraction_inside"]
+__all__ = ["RunLevel", "SafetyInputs", "SafetyLimits", "SafetyMonitor", "max_fraction_inside"]
 
 Box = tuple[tuple[float, ...], tuple[float, ...]]
+
+
+class RunLevel(enum.IntEnum):
+    """``raven_state.runlevel``, set by the robot's PLC. Increments apply only in PEDAL_DN.
+
+    Defined here, beside the checks that use it, so that control needs nothing from the ROS
+    layer; :mod:`tissuerl.hardware.ros.messages` re-exports it with the message classes.
+    """
+
+    E_STOP = 0
+    INIT = 1
+    PEDAL_UP = 2
+    PEDAL_DN = 3
 
 
 @dataclass(frozen=True)

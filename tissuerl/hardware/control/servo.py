@@ -137,7 +137,7 @@ class VisualServo:
     """Moves each wrist to its desired image position within a control period.
 
     Args:
-        link: a connected :class:`~tissuerl.hardware.robot.RavenLink` (or anything with its
+        link: a connected :class:`~tissuerl.hardware.ros.RavenLink` (or anything with its
             ``positions_um``/``set_tracking``/``set_image_jacobian``/``command``/``wait_idle``/
             ``start_period`` methods).
         measure: returns tracked wrist pixels after a given time (see :data:`WristMeasure`).

@@ -12,14 +12,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tissuerl.hardware.graph import PublisherInfo, master_uri, probe_publishers, topic_subscribers
-from tissuerl.hardware.messages import RavenState, RunLevel, load_raven_messages, state_from_msg
-from tissuerl.hardware.robot import (
+from tissuerl.hardware.ros.graph import (
+    PublisherInfo,
+    master_uri,
+    probe_publishers,
+    topic_subscribers,
+)
+from tissuerl.hardware.ros.link import (
     RavenConnectionError,
     RavenTopics,
     ensure_node,
     version_mismatch,
 )
+from tissuerl.hardware.ros.messages import RavenState, RunLevel, load_raven_messages, state_from_msg
 
 __all__ = ["DryRunReport", "dry_run"]
 
@@ -80,7 +85,7 @@ def dry_run(
     Args:
         state_version: ``raven_state`` version to check against.
         topics: topic names.
-        measure: optional wrist tracker (see :data:`~tissuerl.hardware.servo.WristMeasure`).
+        measure: optional wrist tracker (see :data:`~tissuerl.hardware.control.servo.WristMeasure`).
         timeout_s: bound on each wait, seconds.
 
     Returns:

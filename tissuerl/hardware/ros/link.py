@@ -3,7 +3,7 @@
 It follows ``/ravenstate`` and sends Cartesian increments on ``/raven_automove`` from a sender
 thread paced at ``rate_hz`` (at most 1 kHz). Each message carries whole microns (the robot
 truncates with ``int()``; the fractional remainder stays here and goes out later), always the unit
-quaternion, and passes the :class:`~tissuerl.hardware.safety.SafetyMonitor` first. When idle or
+quaternion, and passes the :class:`~tissuerl.hardware.control.SafetyMonitor` first. When idle or
 holding, zero-increment heartbeats keep the robot from disengaging (5 s timeout on the robot).
 """
 
@@ -19,20 +19,20 @@ from typing import Any
 
 import numpy as np
 
-from tissuerl.hardware.graph import (
+from tissuerl.hardware.control.safety import SafetyInputs, SafetyLimits, SafetyMonitor
+from tissuerl.hardware.ros.graph import (
     PublisherInfo,
     master_uri,
     probe_publishers,
     topic_subscribers,
 )
-from tissuerl.hardware.messages import (
+from tissuerl.hardware.ros.messages import (
     RavenState,
     load_raven_messages,
     make_automove,
     state_from_msg,
     version_for_md5,
 )
-from tissuerl.hardware.safety import SafetyInputs, SafetyLimits, SafetyMonitor
 
 __all__ = [
     "RavenConnectionError",
@@ -86,7 +86,7 @@ def version_mismatch(publisher: PublisherInfo, expected: str, version: str) -> R
     hint = (
         f"choose state_version={match!r}"
         if match
-        else "no shipped version matches: add its .msg text to tissuerl/hardware/msg"
+        else "no shipped version matches: add its .msg text to tissuerl/hardware/ros/msg"
     )
     return RavenVersionError(
         f"robot publishes {publisher.type} with md5 {publisher.md5sum} (node {publisher.node}), "

@@ -10,13 +10,14 @@ Only ``genpy`` is imported here (when a class is first built), never ``rospy``.
 
 from __future__ import annotations
 
-import enum
 import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tissuerl.hardware.control.safety import RunLevel  # re-exported: the message field's values
 
 __all__ = [
     "EXPECTED_MD5",
@@ -52,15 +53,6 @@ _TRANSFORM_DEPS = (
     ("geometry_msgs/Vector3", "Vector3.msg"),
     ("geometry_msgs/Quaternion", "Quaternion.msg"),
 )
-
-
-class RunLevel(enum.IntEnum):
-    """``raven_state.runlevel``, set by the robot's PLC. Increments apply only in PEDAL_DN."""
-
-    E_STOP = 0
-    INIT = 1
-    PEDAL_UP = 2
-    PEDAL_DN = 3
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,46 @@
+"""The robot behind the TorchRL contract, and the examples' ROS backend.
+
+- :mod:`~tissuerl.hardware.env.raven_env`: :class:`RavenEnv`, the Raven as a TorchRL env with
+  the observation and action contract of :class:`tissuerl.envs.TissueEnv`, and
+  :class:`TrackedCamera`.
+- :mod:`~tissuerl.hardware.env.demos`: demonstrations recorded on the robot by the scripted
+  operator of :mod:`tissuerl.demos` (:func:`record_ros_demos`).
+- :mod:`~tissuerl.hardware.env.backend`: :func:`make_ros_env` and :func:`run_dry`, configured
+  by a :class:`RosBackendConfig` (``examples/ros_options.py`` turns command-line flags into it).
+
+Names load on first use (torchrl and rospy are imported only then).
+"""
+
+from __future__ import annotations
+
+from tissuerl.hardware._lazy import lazy_exports
+
+__all__ = [
+    "RavenEnv",
+    "RavenEnvConfig",
+    "RosBackendConfig",
+    "RosTaskEnv",
+    "TrackedCamera",
+    "drive_to",
+    "initial_layout",
+    "make_ros_env",
+    "parse_workspace",
+    "record_ros_demos",
+    "run_dry",
+]
+
+_WHERE = {
+    "RavenEnv": "raven_env",
+    "RavenEnvConfig": "raven_env",
+    "TrackedCamera": "raven_env",
+    "drive_to": "demos",
+    "record_ros_demos": "demos",
+    "RosBackendConfig": "backend",
+    "RosTaskEnv": "backend",
+    "initial_layout": "backend",
+    "make_ros_env": "backend",
+    "parse_workspace": "backend",
+    "run_dry": "backend",
+}
+
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)
