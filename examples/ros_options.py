@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 
-from tissuerl.hardware.env.backend import RosBackendConfig, parse_workspace
+from tissuerl.hardware.env.config import RosBackendConfig, parse_workspace
 from tissuerl.hardware.ros.messages import STATE_VERSIONS
 
 __all__ = ["add_ros_arguments", "ros_config"]

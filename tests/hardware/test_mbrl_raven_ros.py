@@ -35,7 +35,7 @@ def sent(fake) -> list[dict]:  # noqa: ANN001 - the conftest's FakeRavenProcess
 
 
 def test_workspace_option_parses_one_square_per_arm() -> None:
-    from tissuerl.hardware.env.backend import parse_workspace
+    from tissuerl.hardware.env import parse_workspace
 
     boxes = parse_workspace("180,230,270,320; 372,231,462,321", 2)
     assert boxes == (((180.0, 230.0), (270.0, 320.0)), ((372.0, 231.0), (462.0, 321.0)))
@@ -49,7 +49,7 @@ def test_first_frame_labels_wrists_left_to_right_and_refuses_missing_markers() -
     import cv2
 
     vision = pytest.importorskip("tissuerl.vision")
-    from tissuerl.hardware.env.backend import initial_layout
+    from tissuerl.hardware.env import initial_layout
     from tissuerl.hardware.ros.link import RavenConnectionError
 
     img = np.full((482, 644, 3), 60, np.uint8)

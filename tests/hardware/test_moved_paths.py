@@ -65,7 +65,7 @@ def test_private_names_are_forwarded_too() -> None:
 def test_old_backend_keeps_its_argparse_options_deprecated() -> None:
     import argparse
 
-    from tissuerl.hardware.env.backend import RosBackendConfig
+    from tissuerl.hardware.env import RosBackendConfig
 
     with pytest.warns(DeprecationWarning):
         backend = _fresh_import("tissuerl.hardware.backend")

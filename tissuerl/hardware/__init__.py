@@ -102,7 +102,7 @@ _WHERE = {
     "RavenEnvConfig": "env.raven_env",
     "TrackedCamera": "env.raven_env",
     "record_ros_demos": "env.demos",
-    "RosBackendConfig": "env.backend",
+    "RosBackendConfig": "env.config",
     "make_ros_env": "env.backend",
     "run_dry": "env.backend",
 }

@@ -6,7 +6,8 @@
 - :mod:`~tissuerl.hardware.env.demos`: demonstrations recorded on the robot by the scripted
   operator of :mod:`tissuerl.demos` (:func:`record_ros_demos`).
 - :mod:`~tissuerl.hardware.env.backend`: :func:`make_ros_env` and :func:`run_dry`, configured
-  by a :class:`RosBackendConfig` (``examples/ros_options.py`` turns command-line flags into it).
+  by a :class:`RosBackendConfig` (:mod:`~tissuerl.hardware.env.config`;
+  ``examples/ros_options.py`` turns command-line flags into it).
 
 Names load on first use (torchrl and rospy are imported only then).
 """
@@ -35,11 +36,11 @@ _WHERE = {
     "TrackedCamera": "raven_env",
     "drive_to": "demos",
     "record_ros_demos": "demos",
-    "RosBackendConfig": "backend",
+    "RosBackendConfig": "config",
     "RosTaskEnv": "backend",
     "initial_layout": "backend",
     "make_ros_env": "backend",
-    "parse_workspace": "backend",
+    "parse_workspace": "config",
     "run_dry": "backend",
 }
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import warnings
 
-from tissuerl.hardware.env.backend import RosBackendConfig, parse_workspace
+from tissuerl.hardware.env.config import RosBackendConfig, parse_workspace
 from tissuerl.hardware.ros.messages import STATE_VERSIONS
 
 __all__ = ["add_ros_arguments", "config_from_namespace"]
