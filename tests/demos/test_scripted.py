@@ -8,7 +8,13 @@ import sys
 import numpy as np
 import pytest
 
-from tissuerl.demos import Demonstration, ScriptedConfig, load_demonstrations, spread_goals
+from tissuerl.demos import (
+    Demonstration,
+    ScriptedConfig,
+    ScriptedOperator,
+    load_demonstrations,
+    spread_goals,
+)
 from tissuerl.demos.inspect import error_over_time
 from tissuerl.envs import TissueConfig, TissueTask
 
@@ -37,6 +43,45 @@ def test_spread_goals_are_seeded_inside_the_workspace_and_spread(task):
         directions.append(np.arctan2(d[1], d[0]))
     gaps = np.diff(np.sort(np.mod(directions, 2 * np.pi)))
     assert gaps.min() > np.pi / 3  # three demonstrations in three different directions
+
+
+def test_spread_goals_take_a_workspace_array(task):
+    from_task = spread_goals(task, 3, np.random.default_rng(4))
+    from_array = spread_goals(np.asarray(task.workspace_px), 3, np.random.default_rng(4))
+    for (s1, g1), (s2, g2) in zip(from_task, from_array, strict=True):
+        assert np.array_equal(s1, s2) and np.array_equal(g1, g2)
+
+
+def _legacy_operator(cfg, rng, wanted):
+    """The demonstrator's loop before ScriptedOperator: the published demos depend on its draws."""
+    speed, pause, out = rng.uniform(*cfg.speed_px), 0, []
+    for w in wanted:
+        if pause == 0 and rng.random() < cfg.hesitate_prob:
+            pause = int(rng.integers(cfg.hesitate_steps[0], cfg.hesitate_steps[1] + 1))
+        if pause > 0:
+            move = np.zeros((len(w), 2))
+            pause -= 1
+        else:
+            lo, hi = cfg.speed_px
+            speed = float(np.clip(speed + rng.normal(0, cfg.speed_drift * (hi - lo)), lo, hi))
+            norm = np.linalg.norm(w, axis=1, keepdims=True)
+            move = w * np.minimum(1.0, speed / np.maximum(norm, 1e-9))
+            move = move + rng.normal(0.0, cfg.tremor_px, move.shape)
+        out.append(move)
+    return np.stack(out)
+
+
+def test_operator_draws_exactly_as_the_demonstrator_did():
+    cfg = ScriptedConfig(hesitate_prob=0.3)
+    wanted = np.random.default_rng(9).normal(0, 6, (60, 2, 2))
+    operator = ScriptedOperator(cfg, np.random.default_rng(3))
+    operator.start()
+    moves = np.stack([operator.move(w) for w in wanted])
+    np.testing.assert_array_equal(moves, _legacy_operator(cfg, np.random.default_rng(3), wanted))
+    still = (moves == 0).all(axis=(1, 2))
+    assert 0 < still.sum() < len(moves)  # hesitations, and moves
+    # each move is at most the fastest preferred speed plus tremor
+    assert np.linalg.norm(moves, axis=-1).max() < cfg.speed_px[1] + 5 * cfg.tremor_px
 
 
 def test_scripted_config_validates():

@@ -1,0 +1,83 @@
+"""The worlds behind the fake Raven: one protocol, one renderer, markers where they are drawn."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tissuerl.hardware.fake import FakeWorld, World
+from tissuerl.hardware.fake.node import make_world
+from tissuerl.hardware.fake.world import hide_markers, marker_names
+from tissuerl.vision.synthetic import BACKGROUND_RGB, render_scene
+
+
+def test_marker_names_and_hiding() -> None:
+    names = marker_names(2, 3)
+    assert names == ["wrist0", "wrist1", "tissue0", "tissue1", "tissue2"]
+    markers = np.arange(10.0).reshape(5, 2)
+    hidden = hide_markers(markers, names, {"wrist1", "tissue2"})
+    assert np.isnan(hidden[[1, 4]]).all() and np.isfinite(hidden[[0, 2, 3]]).all()
+    assert np.isfinite(markers).all()  # a copy
+
+
+def test_kinematic_world_is_a_world_drawn_by_the_shared_renderer() -> None:
+    world = make_world("kinematic")
+    assert isinstance(world, FakeWorld) and isinstance(world, World)
+    pos = world.home_um + np.array([[800.0, -400, 0], [-600, 200, 0]])
+    markers = world.markers(pos)
+    expected = render_scene(markers[2:], markers[:2], lattice=False)
+    np.testing.assert_array_equal(world.render(pos), expected)
+    # an occluded wrist: neither its disc nor its gripper is drawn, the rest unchanged
+    hidden = world.render(pos, occluded={"wrist0"})
+    u, v = np.round(markers[0]).astype(int)
+    np.testing.assert_array_equal(hidden[v, u], BACKGROUND_RGB)
+    colours = [(0, 0, 255)] + [(0, 255, 0)] * 4  # the other markers are still drawn
+    for (u, v), rgb in zip(np.round(markers[1:]).astype(int), colours, strict=True):
+        np.testing.assert_array_equal(hidden[v, u], rgb)
+    assert (hidden != world.render(pos)).any(axis=2).sum() > 200  # disc and gripper, pixels
+    with pytest.raises(ValueError, match="kinematic"):
+        make_world("toy")
+
+
+def test_kinematic_world_tracks_within_a_tenth_of_a_pixel() -> None:
+    vision = pytest.importorskip("tissuerl.vision")
+    world = FakeWorld()
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(10):
+        pos = world.home_um + rng.uniform(-3000, 3000, (2, 3))
+        markers = world.markers(pos)
+        tracker = vision.MarkerTracker()
+        tracker.reset(expected={"robot": markers[:2], "tissue": markers[2:]})
+        found = tracker.track(world.render(pos)).measured
+        error = np.concatenate([found["robot"], found["tissue"]]) - markers
+        worst = max(worst, np.abs(error).max())
+    assert worst < 0.1  # 0.057 px at most over 40 poses; 0.09 px with the old drawing
+
+
+def test_render_scene_skips_nan_markers() -> None:
+    tissue = np.array([[200.0, 200.0], [np.nan, np.nan]])
+    robot = np.array([[400.0, 300.0]])
+    with_nan = render_scene(tissue, robot, lattice=False)
+    np.testing.assert_array_equal(with_nan, render_scene(tissue[:1], robot, lattice=False))
+    # the lattice is laid around the visible points only
+    np.testing.assert_array_equal(render_scene(tissue, robot), render_scene(tissue[:1], robot))
+    bare = render_scene(np.full((2, 2), np.nan), np.full((1, 2), np.nan))
+    assert (bare == BACKGROUND_RGB).all()
+
+
+@pytest.mark.slow
+def test_sim_world_is_a_world_and_draws_its_own_lattice() -> None:
+    pytest.importorskip("tissuerl.envs")
+    world = make_world("sim")
+    try:
+        assert isinstance(world, World)
+        vision = pytest.importorskip("tissuerl.vision")
+        markers = world.markers()
+        tracker = vision.MarkerTracker()
+        tracker.reset(expected={"robot": markers[:2], "tissue": markers[2:]})
+        found = tracker.track(world.render()).measured
+        error = np.concatenate([found["robot"], found["tissue"]]) - markers
+        assert np.abs(error).max() < 0.1  # 0.03 to 0.05 px at rest and after moves
+    finally:
+        world.close()
