@@ -12,7 +12,7 @@ import torch
 from tensordict import TensorDict
 
 from tissuerl.envs.contract import TaskEnv, TaskSpec
-from tissuerl.hardware.servo import ServoConfig, VisualServo
+from tissuerl.hardware.control.servo import ServoConfig, VisualServo
 
 __all__ = ["RavenEnv", "RavenEnvConfig", "RavenTrackingLost", "TrackedCamera"]
 
@@ -31,11 +31,11 @@ class TrackedCamera:
 
     Args:
         camera: has ``read(after_s, timeout_s) -> Frame | None`` (e.g.
-            :class:`~tissuerl.hardware.camera.RosImageSource`).
+            :class:`~tissuerl.hardware.ros.camera.RosImageSource`).
         tracker: has ``track(image) -> TrackResult`` (e.g. :class:`tissuerl.vision.MarkerTracker`)
             with ``positions``/``tracking_ok`` and classes ``"tissue"`` and ``"robot"``.
 
-    The instance is a servo :data:`~tissuerl.hardware.servo.WristMeasure`.
+    The instance is a servo :data:`~tissuerl.hardware.control.servo.WristMeasure`.
     """
 
     def __init__(self, camera: Any, tracker: Any) -> None:
@@ -73,8 +73,8 @@ class RavenEnv(TaskEnv):
     ## Description
     The robot backend of the task contract (:class:`tissuerl.envs.TaskEnv`), with the specs,
     reward and episode end of :class:`tissuerl.envs.TissueEnv`. Each step servoes the wrists
-    (:class:`~tissuerl.hardware.servo.VisualServo` over a connected
-    :class:`~tissuerl.hardware.robot.RavenLink`) to their desired image positions within one
+    (:class:`~tissuerl.hardware.control.servo.VisualServo` over a connected
+    :class:`~tissuerl.hardware.ros.link.RavenLink`) to their desired image positions within one
     control period, then observes the markers in the first camera frame taken after the move.
 
     ## Action Space
@@ -104,7 +104,7 @@ class RavenEnv(TaskEnv):
 
     ## Arguments
     Args:
-        link: a connected :class:`~tissuerl.hardware.robot.RavenLink`.
+        link: a connected :class:`~tissuerl.hardware.ros.link.RavenLink`.
         camera: a frame source with ``read(after_s, timeout_s)``.
         tracker: a marker tracker with ``track(image)`` and ``config``.
         target_px: default target, pixels ``[P, 2]``.
