@@ -46,10 +46,12 @@ def make_env(args: argparse.Namespace, **kwargs):
     if args.backend == "sim":
         return tissuerl.make(args.task, seed=args.seed, obs_source=args.obs, **kwargs)
     if args.backend == "ros":  # a Raven II/IV, or the fake node, over ROS 1
-        from tissuerl.envs import TaskSpec, task_entry
-        from tissuerl.hardware.backend import make_ros_env
+        from ros_options import ros_config
 
-        return make_ros_env(args, TaskSpec.of(task_entry(args.task).config))
+        from tissuerl.envs import TaskSpec, task_entry
+        from tissuerl.hardware.env import make_ros_env
+
+        return make_ros_env(ros_config(args), TaskSpec.of(task_entry(args.task).config))
     raise SystemExit(f"unknown backend {args.backend!r}; this build offers: sim, ros")
 
 
@@ -115,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    from tissuerl.hardware.backend import add_ros_arguments
+    from ros_options import add_ros_arguments  # the sibling module beside this script
 
     add_ros_arguments(p)
     return p
@@ -139,7 +141,7 @@ def load_demos(args, env, learner) -> int:
     if args.demos is not None:
         paths = demo_files(args.demos)
     elif args.backend == "ros":  # recorded on the robot, through its camera topic
-        from tissuerl.hardware.robot_demos import record_ros_demos
+        from tissuerl.hardware.env import record_ros_demos
 
         paths = record_ros_demos(
             env, args.out / "demos", num_demos=args.num_demos, steps=args.demo_steps,
@@ -193,9 +195,12 @@ def main(argv: list[str] | None = None) -> dict:
     if args.dry_run:
         if args.backend != "ros":
             raise SystemExit("--dry-run checks a robot: use it with --backend ros")
-        from tissuerl.hardware.backend import run_dry
+        from ros_options import ros_config
 
-        raise SystemExit(run_dry(args))
+        from tissuerl.envs import TaskSpec, task_entry
+        from tissuerl.hardware.env import run_dry
+
+        raise SystemExit(run_dry(ros_config(args), TaskSpec.of(task_entry(args.task).config)))
     if args.threads:
         torch.set_num_threads(args.threads)
     from tissuerl.planners import PlannerSettings, parse_step, planner_entry

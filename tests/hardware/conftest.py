@@ -110,7 +110,7 @@ def ros_node(ros_master: str) -> str:
 
 
 class FakeRavenProcess:
-    """A running ``python -m tissuerl.hardware.fake_raven`` with its JSONL log."""
+    """A running ``python -m tissuerl.hardware.fake`` with its JSONL log."""
 
     def __init__(self, proc: subprocess.Popen, log: Path, fault_pub) -> None:  # noqa: ANN001
         self.proc = proc
@@ -131,7 +131,7 @@ class FakeRavenProcess:
         return [r for r in self.records() if r.get("kind") in kinds]
 
     def fault(self, **fault: object) -> float:
-        """Inject a fault (see ``tissuerl.hardware.fake_raven``); returns when the node logged it.
+        """Inject a fault (see ``tissuerl.hardware.fake.node``); returns when the node logged it.
 
         Returns:
             The node's wall time of the fault, seconds.
@@ -162,7 +162,7 @@ def start_fake_raven(ros_node: str, tmp_path: Path):
         log = tmp_path / f"fake_raven_{len(started)}.jsonl"
         err = open(tmp_path / f"fake_raven_{len(started)}.err", "w")  # noqa: SIM115
         proc = subprocess.Popen(
-            [sys.executable, "-m", "tissuerl.hardware.fake_raven", "--log", str(log), *args],
+            [sys.executable, "-m", "tissuerl.hardware.fake", "--log", str(log), *args],
             cwd=ROOT,
             stdout=err,
             stderr=subprocess.STDOUT,

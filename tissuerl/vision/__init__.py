@@ -3,24 +3,13 @@
 Colour segmentation, sub-pixel centroids, label assignment and Kalman smoothing of the
 tissue points and robot wrists (the paper's "Computer Vision Algorithm"), a TorchRL
 transform that observes any rendering env through them, frame sources and overlays.
+Names load from their modules on first use.
 """
 
 from __future__ import annotations
 
-from tissuerl.vision.config import ColorClass, KalmanConfig, TrackerConfig, default_color_classes
-from tissuerl.vision.filtering import PointFilter
-from tissuerl.vision.images import ImageEncodingError, decode_image
-from tissuerl.vision.overlay import VideoWriter, draw_overlay, write_png, write_video
-from tissuerl.vision.segmentation import Blobs, ImageFormatError, Segmenter, check_frame
-from tissuerl.vision.sources import (
-    CameraDeviceSource,
-    FrameSource,
-    FrameSourceError,
-    SimCameraSource,
-    VideoFileSource,
-)
-from tissuerl.vision.tracker import MarkerTracker, TrackResult
-from tissuerl.vision.transform import VisionTransform, tracking_specs
+import importlib
+from typing import Any
 
 __all__ = [
     "Blobs",
@@ -48,3 +37,44 @@ __all__ = [
     "write_png",
     "write_video",
 ]
+
+_WHERE = {
+    "Blobs": "segmentation",
+    "CameraDeviceSource": "sources",
+    "ColorClass": "config",
+    "FrameSource": "sources",
+    "FrameSourceError": "sources",
+    "ImageEncodingError": "images",
+    "ImageFormatError": "segmentation",
+    "KalmanConfig": "config",
+    "MarkerTracker": "tracker",
+    "PointFilter": "filtering",
+    "Segmenter": "segmentation",
+    "SimCameraSource": "sources",
+    "TrackResult": "tracker",
+    "TrackerConfig": "config",
+    "VideoFileSource": "sources",
+    "VideoWriter": "overlay",
+    "VisionTransform": "transform",
+    "check_frame": "segmentation",
+    "decode_image": "images",
+    "default_color_classes": "config",
+    "draw_overlay": "overlay",
+    "tracking_specs": "transform",
+    "write_png": "overlay",
+    "write_video": "overlay",
+}
+
+
+def __getattr__(name: str) -> Any:
+    # Names load on first use: the fake robot node draws with vision.synthetic and must not
+    # pay for torch and torchrl (the transform) at start-up.
+    if name not in _WHERE:
+        raise AttributeError(f"module 'tissuerl.vision' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"tissuerl.vision.{_WHERE[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

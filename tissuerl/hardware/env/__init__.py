@@ -19,6 +19,7 @@ from tissuerl.hardware._lazy import lazy_exports
 __all__ = [
     "RavenEnv",
     "RavenEnvConfig",
+    "RavenTrackingLost",
     "RosBackendConfig",
     "RosTaskEnv",
     "TrackedCamera",
@@ -33,6 +34,7 @@ __all__ = [
 _WHERE = {
     "RavenEnv": "raven_env",
     "RavenEnvConfig": "raven_env",
+    "RavenTrackingLost": "raven_env",
     "TrackedCamera": "raven_env",
     "drive_to": "demos",
     "record_ros_demos": "demos",

@@ -23,10 +23,8 @@ import time
 from typing import Any
 
 import numpy as np
-import torch
 
 from tissuerl.hardware.env.config import Box, RosBackendConfig, parse_workspace
-from tissuerl.hardware.env.demos import drive_to
 from tissuerl.hardware.env.raven_env import RavenEnv, RavenEnvConfig
 from tissuerl.hardware.ros.link import RavenConnectionError
 
@@ -94,55 +92,9 @@ def initial_layout(
     return {"robot": robot[np.argsort(robot[:, 0], kind="stable")]}
 
 
-class RosTaskEnv(RavenEnv):
-    """:class:`RavenEnv` that owns its link and camera and frees them in :meth:`close`.
-
-    Made by :func:`make_ros_env`; also draws reachable targets (:meth:`sample_target`).
-    """
-
-    def __init__(self, *args: Any, owned: tuple[Any, ...] = (), **kwargs: Any) -> None:
-        self._owned = owned
-        self._closing = False
-        super().__init__(*args, **kwargs)
-
-    def sample_target(
-        self, seed: int, *, margin_px: float = 5.0, settle_steps: int = 3
-    ) -> torch.Tensor:
-        """A reachable target: the tissue seen with the wrists at a random placement.
-
-        As :meth:`tissuerl.envs.TissueTask.sample_target` does in simulation: the wrists go to
-        a seeded uniform placement in their workspace squares (``margin_px`` inside), the
-        tissue is read after ``settle_steps`` still periods, and the wrists come back.
-
-        Returns:
-            Target pixels ``[P, 2]`` (a float32 tensor).
-        """
-        rng = np.random.default_rng(seed)
-        obs = self.reset()
-        start = obs["robot_px"].double().numpy()
-        ws = self.workspace_px.double().numpy()
-        goal = rng.uniform(ws[:, 0] + margin_px, ws[:, 1] - margin_px)
-        self._drive_to(goal, settle_steps)
-        target = self.camera.result.positions["tissue"].astype(np.float32).copy()
-        self._drive_to(start, settle_steps)
-        return torch.as_tensor(target)
-
-    def _drive_to(self, goal_px: np.ndarray, settle_steps: int) -> None:
-        drive_to(self, goal_px, settle_steps, "sampling a target")
-
-    def close(self, *, raise_if_closed: bool = True) -> None:
-        """Stop the robot (the link's last message: zero increments), close the topics."""
-        if self._closing:
-            return
-        self._closing = True
-        try:
-            for part in self._owned:
-                try:
-                    part.close()
-                except Exception as exc:  # noqa: BLE001 - free the rest whatever happens
-                    log.warning("closing %s failed: %s", type(part).__name__, exc)
-        finally:
-            super().close(raise_if_closed=False)
+# Deprecated: RavenEnv itself owns its parts (``owned=``), samples reachable targets and stops
+# the robot in ``close()`` now; the name stays for one release.
+RosTaskEnv = RavenEnv
 
 
 def _tracker(config: RavenEnvConfig) -> Any:
@@ -198,7 +150,7 @@ def _workspace(config: RosBackendConfig, wrist_px: np.ndarray) -> tuple[Box, ...
 
 def make_ros_env(
     config: RosBackendConfig | Any = None, task_config: RavenEnvConfig | None = None
-) -> RosTaskEnv:
+) -> RavenEnv:
     """Connect to the robot and the camera and return the calibrated env.
 
     The link, camera and node are freed by ``env.close()`` (also registered with ``atexit``,
@@ -239,7 +191,7 @@ def make_ros_env(
         link.connect()
         owned.insert(0, link)  # the link stops first (its last message holds the robot)
         _wait_pedal_down(link, ros.connect_timeout_s)
-        env = RosTaskEnv(
+        env = RavenEnv(
             link,
             camera,
             tracker,

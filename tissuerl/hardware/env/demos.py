@@ -14,10 +14,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from tissuerl.hardware.env.raven_env import RavenEnv
-from tissuerl.hardware.ros.link import RavenConnectionError
 
 if TYPE_CHECKING:
     from tissuerl.demos import DemoRecorder, ScriptedOperator
@@ -114,32 +112,13 @@ def _operate(
         aim = goal if k < steps // 2 else start
         move = operator.move(aim - wrist)
         move = np.clip(wrist + move, lo, hi) - wrist
-        _checked_step(env, np.clip(move, -cfg.max_step_px, cfg.max_step_px), during)
+        env.checked_step(np.clip(move, -cfg.max_step_px, cfg.max_step_px), during)
         recorder.write(env.camera.frame.image)
 
 
 def drive_to(
     env: RavenEnv, goal_px: np.ndarray, settle_steps: int, during: str, max_steps: int = 40
 ) -> None:
-    """Step the wrists straight to ``goal_px`` (pixels ``[A, 2]``), then hold still."""
-    bound = env.config.max_step_px
-    for _ in range(max_steps):
-        wrist = env.camera.result.positions["robot"].astype(np.float64)
-        if np.abs(goal_px - wrist).max() < 0.5:
-            break
-        _checked_step(env, np.clip(goal_px - wrist, -bound, bound), during)
-    for _ in range(settle_steps):
-        _checked_step(env, np.zeros_like(goal_px), during)
-
-
-def _checked_step(env: RavenEnv, action: np.ndarray, during: str) -> None:
-    """One env step of ``action`` (pixels ``[A, 2]``); raise when the episode was cut short."""
-    from tensordict import TensorDict
-
-    td = TensorDict({"action": torch.as_tensor(action, dtype=torch.float32)}, batch_size=())
-    out = env.step(td)
-    if bool(out["next", "truncated"]) and env._steps < env.config.max_steps:
-        raise RavenConnectionError(
-            f"tracking lost while {during}: the robot holds; check the camera and the markers "
-            f"(safety events: {env.link.events[-3:]})"
-        )
+    """Step the wrists straight to ``goal_px`` (pixels ``[A, 2]``), then hold still
+    (:meth:`RavenEnv.drive_to`, which raises :class:`RavenTrackingLost` on a lost track)."""
+    env.drive_to(goal_px, settle_steps=settle_steps, during=during, max_steps=max_steps)
