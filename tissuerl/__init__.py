@@ -12,23 +12,13 @@ Examples:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from tissuerl._lazy import lazy_exports
 
 __version__ = "0.1.0"
 
 __all__ = ["__version__", "list_tasks", "make", "register_task"]
 
-_REGISTRY = ("list_tasks", "make", "register_task")
+# The registry loads MuJoCo and dm_control: only when one of its names is asked for.
+_WHERE = {name: "envs.registry" for name in ("list_tasks", "make", "register_task")}
 
-
-def __getattr__(name: str) -> Any:
-    if name in _REGISTRY:  # loads MuJoCo and dm_control: only when asked for
-        value = getattr(importlib.import_module("tissuerl.envs.registry"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'tissuerl' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, _WHERE)

@@ -24,8 +24,7 @@ Examples:
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from tissuerl._lazy import lazy_exports
 
 __all__ = [
     "BagDemonstration",
@@ -89,14 +88,4 @@ _WHERE = {
     "write_sidecar_for_bag": "rosbag",
 }
 
-
-def __getattr__(name: str) -> Any:
-    if name not in _WHERE:
-        raise AttributeError(f"module 'tissuerl.demos' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"tissuerl.demos.{_WHERE[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)

@@ -24,8 +24,8 @@ Examples:
 
 from __future__ import annotations
 
+from tissuerl._lazy import lazy_exports
 from tissuerl.hardware import _moved
-from tissuerl.hardware._lazy import lazy_exports
 
 __all__ = [
     "EXPECTED_MD5",

@@ -8,8 +8,7 @@ Names load from their modules on first use.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from tissuerl._lazy import lazy_exports
 
 __all__ = [
     "Blobs",
@@ -65,16 +64,4 @@ _WHERE = {
     "write_video": "overlay",
 }
 
-
-def __getattr__(name: str) -> Any:
-    # Names load on first use: the fake robot node draws with vision.synthetic and must not
-    # pay for torch and torchrl (the transform) at start-up.
-    if name not in _WHERE:
-        raise AttributeError(f"module 'tissuerl.vision' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"tissuerl.vision.{_WHERE[name]}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(__name__, _WHERE, __all__)

@@ -14,7 +14,7 @@ Names load on first use (torchrl and rospy are imported only then).
 
 from __future__ import annotations
 
-from tissuerl.hardware._lazy import lazy_exports
+from tissuerl._lazy import lazy_exports
 
 __all__ = [
     "RavenEnv",

@@ -10,7 +10,7 @@ Names load on first use (the node imports ``rospy``, the sim world MuJoCo).
 
 from __future__ import annotations
 
-from tissuerl.hardware._lazy import lazy_exports
+from tissuerl._lazy import lazy_exports
 
 __all__ = ["FakeRaven", "FakeWorld", "FakeWorldConfig", "SimWorld", "World", "make_world"]
 

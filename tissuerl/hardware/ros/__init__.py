@@ -12,7 +12,7 @@ Names load on first use: ``rospy`` is imported only when a node, topic or link i
 
 from __future__ import annotations
 
-from tissuerl.hardware._lazy import lazy_exports
+from tissuerl._lazy import lazy_exports
 
 __all__ = [
     "EXPECTED_MD5",

@@ -1,8 +1,10 @@
 """Lazy package exports: a name loads its submodule on first use.
 
-rospy allows one node per process and imports only under Debian's Python, and the camera
-sources pull in :mod:`tissuerl.vision` (torch): a package ``__init__`` that imported its modules
-eagerly would make ``import tissuerl.hardware`` heavy, or impossible without ROS.
+``import tissuerl`` must stay light (no MuJoCo, GL or ROS), rospy allows one node per process
+and imports only under Debian's Python, and the fake robot node draws with
+:mod:`tissuerl.vision.synthetic` without wanting torch: a package ``__init__`` that imported
+its modules eagerly would make each of these heavy, or impossible. ``tissuerl``,
+``tissuerl.vision``, ``tissuerl.demos`` and ``tissuerl.hardware`` export through this.
 """
 
 from __future__ import annotations
