@@ -38,6 +38,8 @@ import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from ros_options import add_ros_arguments, ros_config  # noqa: E402 - the sibling module
+
 import tissuerl  # noqa: E402
 
 
@@ -46,8 +48,6 @@ def make_env(args: argparse.Namespace, **kwargs):
     if args.backend == "sim":
         return tissuerl.make(args.task, seed=args.seed, obs_source=args.obs, **kwargs)
     if args.backend == "ros":  # a Raven II/IV, or the fake node, over ROS 1
-        from ros_options import ros_config
-
         from tissuerl.envs import TaskSpec, task_entry
         from tissuerl.hardware.env import make_ros_env
 
@@ -117,8 +117,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    from ros_options import add_ros_arguments  # the sibling module beside this script
-
     add_ros_arguments(p)
     return p
 
@@ -195,8 +193,6 @@ def main(argv: list[str] | None = None) -> dict:
     if args.dry_run:
         if args.backend != "ros":
             raise SystemExit("--dry-run checks a robot: use it with --backend ros")
-        from ros_options import ros_config
-
         from tissuerl.envs import TaskSpec, task_entry
         from tissuerl.hardware.env import run_dry
 
