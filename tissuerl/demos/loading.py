@@ -257,9 +257,7 @@ def load_demonstrations(
     """
     from tqdm.auto import tqdm
 
-    if isinstance(paths, (str, Path)):
-        paths = [paths]
-    paths = [Path(p) for p in paths]
+    paths = [Path(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
     if not paths:
         raise ValueError("load_demonstrations needs at least one file")
     files, parts = [], []
@@ -270,14 +268,9 @@ def load_demonstrations(
             k = _periods_checked(path, meta, control_period, (tissue_class, robot_class))
             bar.total = (bar.total or 0) + meta.num_frames
             bar.refresh()
-            tracked = track_demonstration(
-                frames,
-                meta,
-                path=path,
-                min_separation_px=min_separation_px,
-                max_jump_px=max_jump_px,
-                progress=bar,
-            )
+            tracked = track_demonstration(frames, meta, path=path, progress=bar,
+                                          min_separation_px=min_separation_px,
+                                          max_jump_px=max_jump_px)  # fmt: skip
             arrays, dropped = _transitions(tracked, k, tissue_class, robot_class)
             if parts:
                 _check_same_counts(path, arrays, parts[0], files[0].path)
