@@ -252,6 +252,7 @@ def make_ros_env(args: argparse.Namespace, config: RavenEnvConfig | None = None)
     Raises:
         RavenConnectionError: no master, robot, camera or markers in time.
         RavenVersionError: the robot's ``raven_state`` is another version.
+        RavenFault: a fault stopped the calibration (see :mod:`tissuerl.hardware.faults`).
     """
     from tissuerl.hardware.camera import RosImageSource
     from tissuerl.hardware.robot import RavenLink, ensure_node
@@ -289,6 +290,7 @@ def make_ros_env(args: argparse.Namespace, config: RavenEnvConfig | None = None)
             config=config,
             from_pixels=not getattr(args, "no_video", False),
             owned=tuple(owned),
+            fault_limits=_fault_limits(args),
         )
     except BaseException:
         for part in owned:
@@ -296,6 +298,14 @@ def make_ros_env(args: argparse.Namespace, config: RavenEnvConfig | None = None)
         raise
     atexit.register(env.close)
     return env
+
+
+def _fault_limits(args: argparse.Namespace) -> Any:
+    """The env's fault limits, with ``--pause-timeout`` (seconds) where the parser has it."""
+    from tissuerl.hardware.faults import FaultLimits
+
+    timeout_s = getattr(args, "pause_timeout", None)
+    return FaultLimits() if timeout_s is None else FaultLimits(pause_timeout_s=timeout_s)
 
 
 def _wait_pedal_down(link: Any, timeout_s: float) -> None:

@@ -15,6 +15,7 @@ Faults are injected by publishing JSON on ``/fake_raven/fault`` (``std_msgs/Stri
     {"latency_ms": 30}        delay every command by 30 ms
     {"drop": 0.5}             lose each command with probability 0.5
     {"stale_s": 0.5}          stop publishing /ravenstate for 0.5 s
+    {"camera_stale_s": 2}     stop publishing the camera image and markers for 2 s
     {"estop": true}           E-stop now; {"reset": true} re-initialises (INIT, then pedal state)
     {"pedal": "up"}           pedal up (or "down")
     {"occlude": ["wrist0"]}   hide markers in the image and the ground truth ([] shows all)
@@ -80,6 +81,7 @@ class FakeRaven:
         self.latency_s = 0.0
         self.drop_p = 0.0
         self.stale_until = 0.0
+        self.camera_stale_until = 0.0
         self.occluded: set[str] = set()
         self.runlevel = self._runlevel(time.monotonic())
         self.last_seq = 0
@@ -120,6 +122,8 @@ class FakeRaven:
                 self.drop_p = float(fault["drop"])
             if "stale_s" in fault:
                 self.stale_until = now + float(fault["stale_s"])
+            if "camera_stale_s" in fault:
+                self.camera_stale_until = now + float(fault["camera_stale_s"])
             if fault.get("estop"):
                 self.estop = True
             if fault.get("reset"):
@@ -217,9 +221,10 @@ class FakeRaven:
         period = 1.0 / self.args.camera_rate
         next_t = time.monotonic()
         while not rospy.is_shutdown():
-            image, markers = self.camera_frame()
-            self.image_pub.publish(image)
-            self.marker_pub.publish(markers)
+            if time.monotonic() >= self.camera_stale_until:  # a stalled camera sends nothing
+                image, markers = self.camera_frame()
+                self.image_pub.publish(image)
+                self.marker_pub.publish(markers)
             next_t = max(next_t + period, time.monotonic())
             time.sleep(max(0.0, next_t - time.monotonic()))
 

@@ -12,6 +12,14 @@ import torch
 from tensordict import TensorDict
 
 from tissuerl.envs.contract import TaskEnv, TaskSpec
+from tissuerl.hardware.faults import (
+    FaultLimits,
+    RavenCameraStale,
+    RavenFault,
+    RavenPedalTimeout,
+    RavenTrackingLost,
+    robot_fault,
+)
 from tissuerl.hardware.servo import ServoConfig, VisualServo
 
 __all__ = ["RavenEnv", "RavenEnvConfig", "RavenTrackingLost", "TrackedCamera"]
@@ -20,10 +28,6 @@ log = logging.getLogger(__name__)
 
 # The robot's task settings are the contract's: counts, bound, period, thresholds, image size.
 RavenEnvConfig = TaskSpec
-
-
-class RavenTrackingLost(RuntimeError):
-    """Tracking was lost while the robot was driven somewhere (the robot holds)."""
 
 
 class TrackedCamera:
@@ -99,8 +103,20 @@ class RavenEnv(TaskEnv):
     squares) and back.
 
     ## Episode End
-    ``terminated`` below ``success_px2``; ``truncated`` after ``max_steps`` or when tracking is
-    lost (the link then holds the robot).
+    ``terminated`` below ``success_px2``; ``truncated`` after ``max_steps``.
+
+    ## Faults
+    ``step`` (also ``reset`` and the calibration) raises a
+    :class:`~tissuerl.hardware.faults.RavenFault` instead of returning a stale observation,
+    checked in this order: E-stop (:class:`~tissuerl.hardware.faults.RavenEStopped`), no
+    robot state beyond ``fault_limits.state_stale_s``
+    (:class:`~tissuerl.hardware.faults.RavenStateStale`), no camera frame beyond
+    ``camera_stale_s`` (:class:`~tissuerl.hardware.faults.RavenCameraStale`), a marker lost
+    beyond the tracker's bridge (:class:`~tissuerl.hardware.faults.RavenTrackingLost`). The
+    link holds the robot until then (zero increments) and nothing is left to send after it.
+    Pedal up is a pause: the step waits (logged once), is carried out when the pedal is down
+    again and counts once; after ``pause_timeout_s`` it raises
+    :class:`~tissuerl.hardware.faults.RavenPedalTimeout`.
 
     ## Arguments
     Args:
@@ -116,6 +132,8 @@ class RavenEnv(TaskEnv):
             camera: the link's last message holds the robot).
         seed: seed of :meth:`sample_target`'s placements.
         device: torch device of the outputs.
+        fault_limits: when a held robot stops the run, and the pause timeout of a pedal let
+            go (:class:`~tissuerl.hardware.faults.FaultLimits`).
 
     Examples:
         >>> camera, tracker = RosImageSource(), MarkerTracker()  # doctest: +SKIP
@@ -140,6 +158,7 @@ class RavenEnv(TaskEnv):
         owned: tuple[Any, ...] = (),
         seed: int | None = None,
         device: str | torch.device = "cpu",
+        fault_limits: FaultLimits | None = None,
     ) -> None:
         self.config = config if config is not None else TaskSpec()
         super().__init__(
@@ -151,6 +170,7 @@ class RavenEnv(TaskEnv):
             device=device,
         )
         self._owned, self._closing = tuple(owned), False
+        self.fault_limits = fault_limits if fault_limits is not None else FaultLimits()
         self.link = link
         self.camera = TrackedCamera(camera, tracker)
         self.servo = VisualServo(link, self.camera, servo_config, num_arms=self.num_arms)
@@ -161,21 +181,111 @@ class RavenEnv(TaskEnv):
         self._workspace = np.asarray(ws, dtype=np.float64)[None]
         if target_px is not None:
             self._targets[0] = np.asarray(target_px, dtype=np.float64).reshape(-1, 2)
-        self._lost = False
         self._make_specs()
         if calibrate:
-            self.servo.calibrate()
+            self._calibrate()
+
+    # -- faults: what stops the run, and the pause of a pedal let go -------------------------
+    # The link holds the robot message by message (short limits, crossed routinely under
+    # load); whether the run can go on is decided here, once per control period, because only
+    # the env sees the robot's state, the camera and the tracker together.
+    def _frame_age_s(self) -> float:
+        """Seconds since the newest camera frame arrived (inf before the first)."""
+        frame = self.camera.camera.read(-np.inf, 0.0)
+        if frame is None:
+            return np.inf
+        return time.monotonic() - getattr(frame, "received_s", frame.captured_s)
+
+    def _fault(self, *, tracking: bool = True) -> RavenFault | None:
+        """The fault that stops the run now, or None (pedal up is a pause, not a fault)."""
+        lim, state = self.fault_limits, self.link.state
+        age = np.inf if state is None else time.monotonic() - state.received_s
+        fault = robot_fault(None if state is None else int(state.runlevel), age, lim)
+        if fault is None and not (frame_age := self._frame_age_s()) <= lim.camera_stale_s:
+            fault = RavenCameraStale(
+                f"no camera frame for {frame_age:.1f} s (limit {lim.camera_stale_s:.1f} s)"
+            )
+        res = self.camera.result
+        if fault is None and tracking and res is not None and not res.tracking_ok:
+            lost = [f"{c} {np.flatnonzero(f).tolist()}" for c, f in res.lost.items() if np.any(f)]
+            bridge = self.tracker_config.max_misses
+            detail = f"{', '.join(lost)} unseen beyond the tracker's bridge of {bridge} frames"
+            fault = RavenTrackingLost(detail)
+        return fault
+
+    def _stop(self, fault: RavenFault) -> RavenFault:
+        """Hold the robot for good (nothing left to send, no tracking) and return ``fault``."""
+        # Without this, motion still pending would go out once the cause clears (a stale
+        # state that comes back, the pedal pressed again) although nobody is driving.
+        self.link.command(np.zeros((self.num_arms, 3)))
+        self.link.set_tracking(None, time.monotonic())
+        return fault
+
+    def _wait_for_state(self) -> None:
+        """While the link holds for a stale robot state, wait for it, up to the fault limit."""
+        # A step must not return as done while the robot is silent (its motion was refused):
+        # either the state comes back (a stalled loop, a loaded machine) or it is a fault.
+        hold_s = self.link.limits.state_timeout_s
+        while (state := self.link.state) is not None:
+            age = time.monotonic() - state.received_s
+            if not hold_s < age <= self.fault_limits.state_stale_s:
+                return
+            time.sleep(0.01)
+
+    def _guard(self, *, pause: bool) -> None:
+        """Raise the fault that stops the run; with ``pause``, wait while the pedal is up."""
+        self._wait_for_state()
+        fault = self._fault()
+        if fault is not None:
+            raise self._stop(fault)
+        if pause and not self.link.engaged_since(time.monotonic()):
+            self._pause()
+
+    def _pause(self) -> None:
+        """Wait for the pedal (nothing moves meanwhile); raise after the pause timeout."""
+        lim, start = self.fault_limits, time.monotonic()
+        log.warning(
+            "RavenEnv: pedal up: paused, no action is taken or counted; press the pedal to "
+            "continue (the run stops after %.0f s)",
+            lim.pause_timeout_s,
+        )
+        while not self.link.engaged_since(time.monotonic()):
+            fault = self._fault(tracking=False)  # frames are not tracked while paused
+            waited = time.monotonic() - start
+            if fault is None and waited > lim.pause_timeout_s:
+                fault = RavenPedalTimeout(
+                    f"pedal up for {waited:.0f} s (pause timeout {lim.pause_timeout_s:.0f} s)"
+                )
+            if fault is not None:
+                raise self._stop(fault)
+            time.sleep(0.05)  # the run level arrives at 1 kHz; 20 checks a second suffice
+        log.warning("RavenEnv: pedal down after %.1f s: continuing", time.monotonic() - start)
+
+    def _calibrate(self) -> None:
+        """Estimate the image Jacobians; a pedal let go meanwhile pauses, then starts again."""
+        while True:
+            self._guard(pause=True)
+            start = time.monotonic()
+            try:
+                self.servo.calibrate()
+                return
+            except RuntimeError as exc:
+                fault = self._fault()
+                if fault is not None:
+                    raise self._stop(fault) from exc
+                if self.link.engaged_since(start):
+                    raise
+                # the pedal went up: the moves were refused; calibrate again once it is down
 
     # -- the backend: the robot through its camera -------------------------------------------
-    def _observe(self) -> None:
-        if not self.camera.update(time.monotonic(), 2.0 * self.config.control_period):
-            self._lost = True
-            self.link.set_tracking(None, time.monotonic())
-            log.warning("RavenEnv: tracking lost; the robot holds and the episode is truncated")
+    def _observe(self) -> bool:
+        """Track the first frame taken from now on; False if none came or tracking is lost."""
+        wait_s = max(2.0 * self.config.control_period, self.fault_limits.camera_stale_s)
+        return self.camera.update(time.monotonic(), wait_s)
 
     def _start_episode(self, index: int, rng: np.random.Generator) -> None:
-        self._lost = False
         self._observe()
+        self._guard(pause=False)  # a reset moves nothing: the pedal may be up
         if self.camera.result is None:
             raise RuntimeError(
                 "RavenEnv.reset: no camera frame could be tracked; check the image topic and "
@@ -201,15 +311,23 @@ class RavenEnv(TaskEnv):
         return np.where(np.isfinite(raw), raw, res.positions["robot"])
 
     def _move_wrists(self, desired_px: np.ndarray) -> np.ndarray:
-        result = self.servo.servo_to(desired_px[0], self.config.control_period)
-        self._lost = result.reason is not None
-        self._observe()
+        while True:
+            self._guard(pause=True)
+            start = time.monotonic()
+            result = self.servo.servo_to(desired_px[0], self.config.control_period)
+            self._observe()
+            if self.link.engaged_since(start):
+                break
+            # The pedal went up (or the robot stopped) during the period: what was sent was
+            # discarded. The guard pauses or raises; the same desired pixels are servoed to
+            # again after it, so the step is carried out once and counted once.
+        self._guard(pause=False)
         log.debug("RavenEnv: servo residual %s px, %d frames", result.residual_px, result.frames)
         return np.linalg.norm(self._measured_wrist_px() - desired_px[0], axis=-1)[None]
 
     def _read(self) -> dict[str, np.ndarray]:
         res = self.camera.result
-        out = {"lost": np.array([self._lost]), "tracking_ok": np.array([[res.tracking_ok]])}
+        out = {"tracking_ok": np.array([[res.tracking_ok]])}
         for c in self.tracker_config.classes:
             out[f"{c.name}_px"] = np.asarray(res.positions[c.name], dtype=np.float64)[None]
             out[f"{c.name}_found"] = np.asarray(res.found[c.name], dtype=bool)[None]
@@ -236,7 +354,7 @@ class RavenEnv(TaskEnv):
         """Step the wrists straight to ``goal_px`` (pixels ``[A, 2]``), then hold still.
 
         Raises:
-            RavenTrackingLost: tracking was lost on the way (the robot holds).
+            RavenFault: a fault stopped the robot on the way (it holds).
         """
         goal_px = np.asarray(goal_px, dtype=np.float64)
         bound = self.config.max_step_px
@@ -249,19 +367,17 @@ class RavenEnv(TaskEnv):
             self.checked_step(np.zeros_like(goal_px), during)
 
     def checked_step(self, action: np.ndarray, during: str) -> TensorDict:
-        """One step of ``action`` (pixels ``[A, 2]``) that raises if tracking was lost.
+        """One step of ``action`` (pixels ``[A, 2]``); ``during`` names it in the log.
 
         Raises:
-            RavenTrackingLost: the step lost tracking (the robot holds).
+            RavenFault: a fault stopped the robot (it holds).
         """
         td = TensorDict({"action": torch.as_tensor(action, dtype=torch.float32)}, batch_size=())
-        out = self.step(td)
-        if self._lost:
-            raise RavenTrackingLost(
-                f"tracking lost while {during}: the robot holds; check the camera and the "
-                f"markers (safety events: {self.link.events[-3:]})"
-            )
-        return out
+        try:
+            return self.step(td)
+        except RavenFault as fault:
+            log.debug("RavenEnv: %s while %s", fault.cause, during)
+            raise
 
     def close(self, *, raise_if_closed: bool = True) -> None:
         """Stop the robot (the link's last message: zero increments), free what it owns."""

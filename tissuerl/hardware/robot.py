@@ -27,6 +27,7 @@ from tissuerl.hardware.graph import (
 )
 from tissuerl.hardware.messages import (
     RavenState,
+    RunLevel,
     load_raven_messages,
     make_automove,
     state_from_msg,
@@ -157,6 +158,7 @@ class RavenLink:
         self.node_name = node_name
         self._lock = threading.Condition()
         self._state: RavenState | None = None
+        self._disengaged_s = -np.inf  # arrival of the last state not in PEDAL_DN
         self._pending = np.zeros((num_arms, 3))
         self._wrist_px: np.ndarray | None = None
         self._track_s = -np.inf
@@ -269,6 +271,8 @@ class RavenLink:
         state = state_from_msg(msg, time.monotonic())
         with self._lock:
             self._state = state
+            if state.runlevel != RunLevel.PEDAL_DN:
+                self._disengaged_s = state.received_s
             self._positions.append((state.received_s, state.pos_um))
             self._lock.notify_all()
 
@@ -276,6 +280,17 @@ class RavenLink:
     def state(self) -> RavenState | None:
         """The last ``/ravenstate`` received, or None."""
         return self._state
+
+    def engaged_since(self, t_s: float) -> bool:
+        """Whether every state that arrived after ``t_s`` (monotonic s) was in PEDAL_DN.
+
+        False also when the last state is not in PEDAL_DN: motion sent since ``t_s`` may have
+        been discarded by the robot (pedal up, E-stop) and refused by the link.
+        """
+        with self._lock:
+            state = self._state
+            engaged = state is not None and state.runlevel == RunLevel.PEDAL_DN
+            return engaged and self._disengaged_s < t_s
 
     def positions_um(self) -> np.ndarray | None:
         """Last reported wrist positions, microns ``[A, 3]``, or None."""
