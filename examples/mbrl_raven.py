@@ -15,6 +15,14 @@ phase), ``error.png`` (error against action number; ``explore_error.png`` in rl 
 ``run.mp4`` (annotated video) and ``summary.json`` (``final_error_px2``, ``actions``,
 ``success``, ``wall_s``, ...).
 
+On the robot (``--backend ros``) a fault stops the run at once (``tissuerl.hardware.faults``:
+E-stop, robot state or camera stale, tracking lost, the pedal up for longer than
+``--pause-timeout``; a shorter pedal-up pauses the run): it keeps what was recorded (logs,
+the video so far, ``checkpoint.pt`` in rl mode, ``learner.pt`` with the model and buffers),
+writes ``summary.json`` with ``"aborted": "<cause>"``, ``"aborted_phase"`` and
+``"aborted_at_action"`` (robot actions carried out before it), prints one line naming the
+cause and what to check, and exits with status 3 (``EXIT_ROBOT_FAULT``).
+
     python examples/mbrl_raven.py                      # LfD on the simulated tissue
     python examples/mbrl_raven.py --obs state --planner cem
     python examples/mbrl_raven.py --mode rl --out runs/rl
@@ -28,6 +36,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import logging
 import math
 import os
 import sys
@@ -39,6 +48,10 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import tissuerl  # noqa: E402
+from tissuerl.hardware.faults import FaultLimits, RavenFault  # noqa: E402 - no ROS imported
+
+#: Exit status of a run stopped by a robot fault; ``summary.json``'s ``"aborted"`` says which.
+EXIT_ROBOT_FAULT = 3
 
 
 def make_env(args: argparse.Namespace, **kwargs):
@@ -49,8 +62,18 @@ def make_env(args: argparse.Namespace, **kwargs):
         from tissuerl.envs import TaskSpec, task_entry
         from tissuerl.hardware.backend import make_ros_env
 
+        show_warnings()
         return make_ros_env(args, TaskSpec.of(task_entry(args.task).config))
     raise SystemExit(f"unknown backend {args.backend!r}; this build offers: sim, ros")
+
+
+def show_warnings() -> None:
+    """The library's warnings on stderr (a pedal pause, refused motion): rospy's logging
+    configuration sends everything else to its log files."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.setLevel(logging.WARNING)
+    logging.getLogger("tissuerl").addHandler(handler)
 
 
 def make_explore_env(args: argparse.Namespace, env):
@@ -118,6 +141,13 @@ def build_parser() -> argparse.ArgumentParser:
     from tissuerl.hardware.backend import add_ros_arguments
 
     add_ros_arguments(p)
+    p.add_argument(
+        "--pause-timeout",
+        type=float,
+        default=FaultLimits.pause_timeout_s,
+        metavar="S",
+        help="ros: the run pauses while the pedal is up and stops after this many seconds",
+    )
     return p
 
 
@@ -203,19 +233,6 @@ def main(argv: list[str] | None = None) -> dict:
 
     t0 = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
-    env = make_env(args)
-    if args.target:
-        target = parse_target(args.target, env.num_points)
-    else:  # a reachable target, drawn by the backend (the robot drives there and back)
-        target = env.sample_target(args.target_seed)
-    model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=args.seed)
-    uses_model = planner_entry(args.planner).uses_model
-    settings = PlannerSettings(
-        num_candidates=args.candidates,
-        horizon=args.horizon,
-        max_step_px=env.task_spec.max_step_px,
-        seed=args.seed,
-    )
     summary: dict = {
         "mode": args.mode,
         "planner": args.planner,
@@ -223,13 +240,30 @@ def main(argv: list[str] | None = None) -> dict:
         "task": args.task,
         "obs": "vision" if args.backend == "ros" else args.obs,
     }
-    if uses_model and args.mode == "rl":
-        learner = explore(args, env, model, buffers, settings, summary)
-    else:
-        learner = None
-    planner = make_planner(args, model, env, settings, step_px=parse_step(args.step))
-    model = model if uses_model else None
-    result = run_on_task(args, env, model, buffers, planner, learner, target, summary)
+    env = target = None
+    try:
+        env = make_env(args)  # on the robot: connection and calibration
+        if args.target:
+            target = parse_target(args.target, env.num_points)
+        else:  # a reachable target, drawn by the backend (the robot drives there and back)
+            target = env.sample_target(args.target_seed)
+        model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=args.seed)
+        uses_model = planner_entry(args.planner).uses_model
+        settings = PlannerSettings(
+            num_candidates=args.candidates,
+            horizon=args.horizon,
+            max_step_px=env.task_spec.max_step_px,
+            seed=args.seed,
+        )
+        if uses_model and args.mode == "rl":
+            learner = explore(args, env, model, buffers, settings, summary)
+        else:
+            learner = None
+        planner = make_planner(args, model, env, settings, step_px=parse_step(args.step))
+        model = model if uses_model else None
+        result = run_on_task(args, env, model, buffers, planner, learner, target, summary)
+    except RavenFault as fault:
+        abort(args, env, target, fault, summary, t0)  # exits with EXIT_ROBOT_FAULT
     write_results(args, env, result, target, summary, t0)
     env.close()
     return summary
@@ -271,7 +305,14 @@ def explore(args, env, model, buffers, settings, summary: dict):
         print(f"resumed at action {resume_at}", file=sys.stderr)
     log = RunLog(args.out / "logs", "explore", total=mb.exploration_actions,
                  progress=not args.no_progress, resume_at=resume_at)  # fmt: skip
-    run_mbrl(xenv, learner, explorer, xplanner, mb, checkpointer=ckpt, log=log)
+    try:
+        run_mbrl(xenv, learner, explorer, xplanner, mb, checkpointer=ckpt, log=log)
+    except RavenFault:  # keep what was learnt: --resume continues from it
+        summary.update(aborted_phase="exploration", exploration_actions=learner.actions)
+        ckpt.save(mbrl_state(learner, explorer, xplanner), learner.actions)
+        log.write_table()
+        log.close()
+        raise
     ckpt.save(mbrl_state(learner, explorer, xplanner), learner.actions)
     log.write_table()
     log.close()
@@ -294,6 +335,8 @@ def run_on_task(args, env, model, buffers, planner, learner, target, summary: di
     log = RunLog(args.out / "logs", "control", total=args.max_actions,
                  progress=not args.no_progress)  # fmt: skip
     render = None if args.no_video else make_renderer(env, model if uses_model else None)
+    frames: list = []  # the video so far, written if a fault stops the run
+    render = render and keeping(render, frames)
     try:
         if args.mode == "lfd" and uses_model:
             lfd = LfDConfig(
@@ -313,9 +356,72 @@ def run_on_task(args, env, model, buffers, planner, learner, target, summary: di
             log=log,
             render=render,
         )
+    except RavenFault:
+        keep_aborted(args, env, learner, log, frames, summary)
+        raise
     finally:
         log.write_table()
         log.close()
+
+
+def keeping(draw, frames: list):
+    """``draw`` that also keeps every frame it draws in ``frames``."""
+
+    def render(obs, planner):
+        frames.append(draw(obs, planner))
+        return frames[-1]
+
+    return render
+
+
+def keep_aborted(args, env, learner, log, frames: list, summary: dict) -> None:
+    """What a fault leaves of the task phase: the video so far, the learner, the errors."""
+    lfd = args.mode == "lfd" and learner is not None
+    mpc = "demo_transitions" in summary or not lfd
+    summary.update(aborted_phase="mpc" if mpc else "demonstrations", actions=len(log.rows))
+    if log.rows:
+        summary["final_error_px2"] = log.rows[-1]["error_px2"]
+    if frames:
+        from tissuerl.vision import write_video
+
+        write_video(args.out / "run.mp4", frames, fps=1.0 / env.task_spec.control_period)
+    if learner is not None:  # the model, its optimiser and the buffers, demonstrations included
+        from tissuerl.training import Checkpointer
+
+        Checkpointer(args.out / "learner.pt", every=0).save(
+            {"learner": learner.state_dict()}, learner.actions
+        )
+
+
+def abort(args, env, target, fault: RavenFault, summary: dict, t0: float) -> None:
+    """A robot fault stopped the run: ``summary.json`` with its cause, one line, exit 3."""
+    phase = summary.get("aborted_phase")
+    if env is None:
+        phase = "calibration"  # connecting, then the image Jacobians
+    elif phase is None:
+        phase = "target sampling"
+    summary.update(
+        aborted=fault.cause,
+        aborted_phase=phase,
+        aborted_at_action=fault.steps_done or 0,
+        fault=str(fault),
+        fault_wall_s=fault.wall_s,
+        success=False,
+        target_px=None if target is None else target.tolist(),
+        seed=args.seed,
+        candidates=args.candidates,
+        horizon=args.horizon,
+        step=args.step,
+        wall_s=time.perf_counter() - t0,
+    )
+    summary.setdefault("actions", 0)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if env is not None:
+        env.close()  # the link's last message holds the robot
+    n = summary["aborted_at_action"]
+    print(f"mbrl_raven: ABORTED ({fault.cause}) in {phase} after {n} robot actions: {fault}",
+          file=sys.stderr)  # fmt: skip
+    raise SystemExit(EXIT_ROBOT_FAULT)
 
 
 def write_results(args, env, result, target, summary: dict, t0: float) -> None:

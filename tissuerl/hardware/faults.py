@@ -82,6 +82,8 @@ class RavenFault(RuntimeError):
         detail: what was seen.
         detected_s: ``time.monotonic()`` of the detection, seconds.
         wall_s: ``time.time()`` of the detection, seconds (comparable across processes).
+        steps_done: steps the env had carried out on the robot before the fault, or None
+            (set by :class:`~tissuerl.hardware.raven_env.RavenEnv`).
     """
 
     cause: ClassVar[str] = "fault"
@@ -93,6 +95,7 @@ class RavenFault(RuntimeError):
         now_s, now_wall = time.monotonic(), time.time()
         self.detected_s = now_s if detected_s is None else detected_s
         self.wall_s = now_wall - (now_s - self.detected_s)
+        self.steps_done: int | None = None
         super().__init__(f"{self.title} ({detail}): check {self.check}")
 
 

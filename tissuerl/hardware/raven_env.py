@@ -171,6 +171,8 @@ class RavenEnv(TaskEnv):
         )
         self._owned, self._closing = tuple(owned), False
         self.fault_limits = fault_limits if fault_limits is not None else FaultLimits()
+        #: steps carried out on the robot since construction (a paused step counts once)
+        self.steps_done = 0
         self.link = link
         self.camera = TrackedCamera(camera, tracker)
         self.servo = VisualServo(link, self.camera, servo_config, num_arms=self.num_arms)
@@ -214,11 +216,15 @@ class RavenEnv(TaskEnv):
         return fault
 
     def _stop(self, fault: RavenFault) -> RavenFault:
-        """Hold the robot for good (nothing left to send, no tracking) and return ``fault``."""
+        """Hold the robot for good (nothing left to send, no tracking) and return ``fault``.
+
+        The fault's ``steps_done`` is this env's count of steps carried out before it.
+        """
         # Without this, motion still pending would go out once the cause clears (a stale
         # state that comes back, the pedal pressed again) although nobody is driving.
         self.link.command(np.zeros((self.num_arms, 3)))
         self.link.set_tracking(None, time.monotonic())
+        fault.steps_done = self.steps_done
         return fault
 
     def _wait_for_state(self) -> None:
@@ -322,6 +328,7 @@ class RavenEnv(TaskEnv):
             # discarded. The guard pauses or raises; the same desired pixels are servoed to
             # again after it, so the step is carried out once and counted once.
         self._guard(pause=False)
+        self.steps_done += 1
         log.debug("RavenEnv: servo residual %s px, %d frames", result.residual_px, result.frames)
         return np.linalg.norm(self._measured_wrist_px() - desired_px[0], axis=-1)[None]
 
