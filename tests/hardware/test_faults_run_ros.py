@@ -225,3 +225,20 @@ def test_pedal_up_then_down_pauses_and_the_run_finishes_the_task(run_example) ->
     assert during <= k + 1, f"{during - k} actions counted while paused for {pause_s:.1f} s"
     assert summary["success"] and summary["final_error_px2"] < summary["success_px2"], summary
     assert run.tail().count("pedal up: paused") == 1 and "pedal down after" in run.tail()
+
+
+@pytest.mark.slow
+def test_occluded_marker_in_rl_exploration_keeps_a_resumable_checkpoint(run_example) -> None:
+    import torch
+
+    run, fake, rng = run_example("occlude_rl", "--mode", "rl", "--budget", "60", "--no-video")
+    table = run.out / "logs" / "explore" / "scalars" / "error_px2.csv"
+    k = rng.randint(1, 4)
+    run.wait_for(f"exploration action {k}", lambda: table.exists() and len(
+        table.read_text().splitlines()) >= k)  # fmt: skip
+    fake.fault(occlude=[rng.choice(["wrist0", "wrist1", "tissue0"])])
+    summary = check_aborted(run, fake, "tracking_lost", "exploration")
+    blob = torch.load(run.out / "checkpoint.pt", weights_only=False)  # what --resume reads
+    assert blob["actions"] == summary["exploration_actions"] >= k
+    assert blob["state"]["learner"]["actions"] == blob["actions"]  # every transition kept
+    assert (run.out / "logs" / "explore.csv").exists()
