@@ -108,6 +108,9 @@ class WorldServo:
             for a in range(len(wrist)):
                 move = np.linalg.pinv(world.px_per_um[a]) @ (desired_px[a] - wrist[a])
                 self.robot.pos_um[a] += move
+        # as the real servo leaves it: tracking reported, motion pending (no sender thread here)
+        self.robot.link.set_tracking(world.wrist_px(self.robot.pos_um), time.monotonic())
+        self.robot.link.command(np.full((2, 3), 50.0))
         time.sleep(period_s)
         residual = np.linalg.norm(world.wrist_px(self.robot.pos_um) - desired_px, axis=1)
         return ServoResult(residual, world.wrist_px(self.robot.pos_um), frames=1)
@@ -143,6 +146,8 @@ def rig():
     )
     servo = WorldServo(robot)
     env.servo = servo
+    link.set_tracking(world.wrist_px(robot.pos_um), time.monotonic())
+    link.command(np.full((2, 3), 50.0))  # motion left to send, as after a servo period
     try:
         yield env, robot, camera, servo
     finally:
@@ -157,7 +162,7 @@ def step(env: RavenEnv, action: tuple[float, float] = (2.0, -1.0)) -> TensorDict
 
 def assert_holds(env: RavenEnv) -> None:
     """After a fault nothing is left to send and the link refuses motion until re-tracked."""
-    assert not np.any(np.trunc(env.link.pending_um()))
+    assert not np.any(np.trunc(env.link.pending_um()))  # the rig leaves 50 um per axis
     assert env.link.safety_inputs().wrist_px is None  # the monitor holds for "tracking lost"
 
 
