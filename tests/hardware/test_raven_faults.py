@@ -201,10 +201,27 @@ def test_dead_robot_node_raises_state_stale(rig) -> None:
     env.reset()
     robot.dead.set()
     robot.join(2.0)
+    t0 = time.monotonic()
     with pytest.raises(RavenStateStale, match=r"no /ravenstate for .* \(limit 0.2 s\)") as info:
         step(env)
+    assert time.monotonic() - t0 >= LIMITS.state_stale_s - 0.05  # a stall below it is waited out
     assert info.value.cause == "robot_state_stale" and "r2_control" in str(info.value)
     assert_holds(env)
+
+
+def test_stalled_robot_state_that_comes_back_is_no_fault(rig) -> None:
+    env, robot, _, servo = rig
+    env.reset()
+    robot.dead.set()  # the thread stops; a new one takes over after a stall below the limit
+    robot.join(2.0)
+    again = Robot(env.link, robot.world)
+    again.pos_um = robot.pos_um
+    threading.Timer(0.1, again.start).start()
+    try:
+        step(env)  # waited for the state, no fault
+    finally:
+        again.dead.set()
+    assert int(env._steps[0]) == 1
 
 
 def test_stalled_camera_raises_camera_stale(rig) -> None:
@@ -351,3 +368,24 @@ def test_every_cause_is_distinct_and_a_runtime_error() -> None:
     assert hardware.RavenTrackingLost is RavenTrackingLost  # the old name is the fault
     for name in ("RavenFault", "RavenEStopped", "RavenPedalTimeout", "FaultLimits"):
         assert getattr(hardware, name) is not None
+
+
+def test_calibration_refused_by_a_passing_hold_is_tried_again_a_few_times(rig) -> None:
+    env, _, _, servo = rig
+    failures = [1]
+
+    def refused_once() -> None:
+        if failures:
+            failures.pop()
+            raise RuntimeError("calibration move was not carried out: robot state stale")
+
+    servo.before_calibration = refused_once
+    env._calibrate()  # the hold has passed: calibrated on the second attempt
+    assert servo.calls
+
+    def always() -> None:
+        raise RuntimeError("the robot did not follow (is it in PEDAL_DN?)")
+
+    servo.before_calibration = always
+    with pytest.raises(RuntimeError, match="did not follow"):
+        env._calibrate(attempts=2)

@@ -48,7 +48,9 @@ class FaultLimits:
         state_stale_s: no ``/ravenstate`` for longer than this is a dead robot node or a lost
             network, seconds. Well above the link's own hold limit
             (:attr:`~tissuerl.hardware.safety.SafetyLimits.state_timeout_s`), which a loaded
-            machine crosses routinely.
+            machine crosses routinely (the fake node has stalled 1.7 s on a 2-core machine
+            under load). rospy keeps reconnecting to a dead publisher, so the connection
+            gives no earlier sign: a dead node is noticed after this limit.
         camera_stale_s: no camera frame for longer than this is a stopped camera, seconds.
             A step also waits this long for a frame after its move.
         pause_timeout_s: the pedal up (the operator let go) for longer than this ends the
@@ -59,8 +61,8 @@ class FaultLimits:
         60.0
     """
 
-    state_stale_s: float = 1.0
-    camera_stale_s: float = 1.0
+    state_stale_s: float = 2.0
+    camera_stale_s: float = 2.0
     pause_timeout_s: float = 180.0
 
     def __post_init__(self) -> None:
@@ -180,7 +182,7 @@ def robot_fault(runlevel: int | None, state_age_s: float, limits: FaultLimits) -
     Examples:
         >>> robot_fault(3, 0.002, FaultLimits()) is None
         True
-        >>> robot_fault(3, 2.5, FaultLimits()).cause
+        >>> robot_fault(3, 2.5, FaultLimits(state_stale_s=1.0)).cause
         'robot_state_stale'
     """
     # A stale E_STOP is still an E-stop: the last word of the robot was that it stopped.

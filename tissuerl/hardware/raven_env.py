@@ -267,8 +267,13 @@ class RavenEnv(TaskEnv):
             time.sleep(0.05)  # the run level arrives at 1 kHz; 20 checks a second suffice
         log.warning("RavenEnv: pedal down after %.1f s: continuing", time.monotonic() - start)
 
-    def _calibrate(self) -> None:
-        """Estimate the image Jacobians; a pedal let go meanwhile pauses, then starts again."""
+    def _calibrate(self, attempts: int = 3) -> None:
+        """Estimate the image Jacobians; a pedal let go meanwhile pauses, then starts again.
+
+        A calibration whose moves a passing hold refused (a state or frame stalled on a loaded
+        machine) is tried again, ``attempts`` times in all.
+        """
+        failed = 0
         while True:
             self._guard(pause=True)
             start = time.monotonic()
@@ -276,12 +281,16 @@ class RavenEnv(TaskEnv):
                 self.servo.calibrate()
                 return
             except RuntimeError as exc:
+                self._wait_for_state()
                 fault = self._fault()
                 if fault is not None:
                     raise self._stop(fault) from exc
                 if self.link.engaged_since(start):
-                    raise
-                # the pedal went up: the moves were refused; calibrate again once it is down
+                    failed += 1
+                    if failed >= attempts:
+                        raise
+                    log.warning("RavenEnv: calibration failed (%s); calibrating again", exc)
+                # else the pedal went up: the guard pauses, then the calibration starts again
 
     # -- the backend: the robot through its camera -------------------------------------------
     def _observe(self) -> bool:
