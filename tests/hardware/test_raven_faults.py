@@ -377,6 +377,7 @@ def test_calibration_refused_by_a_passing_hold_is_tried_again_a_few_times(rig) -
     def refused_once() -> None:
         if failures:
             failures.pop()
+            env.link._note("robot state stale: last /ravenstate 400 ms ago", time.monotonic())
             raise RuntimeError("calibration move was not carried out: robot state stale")
 
     servo.before_calibration = refused_once
@@ -384,8 +385,19 @@ def test_calibration_refused_by_a_passing_hold_is_tried_again_a_few_times(rig) -
     assert servo.calls
 
     def always() -> None:
-        raise RuntimeError("the robot did not follow (is it in PEDAL_DN?)")
+        env.link._note("robot state stale: last /ravenstate 400 ms ago", time.monotonic())
+        raise RuntimeError("calibration move was not carried out: robot state stale")
 
     servo.before_calibration = always
-    with pytest.raises(RuntimeError, match="did not follow"):
+    with pytest.raises(RuntimeError, match="not carried out"):
         env._calibrate(attempts=2)
+    tries = []
+
+    def not_following() -> None:  # no hold: the robot itself did not move
+        tries.append(1)
+        raise RuntimeError("the robot did not follow (is it in PEDAL_DN?)")
+
+    servo.before_calibration = not_following
+    with pytest.raises(RuntimeError, match="did not follow"):
+        env._calibrate()
+    assert len(tries) == 1  # raised at once

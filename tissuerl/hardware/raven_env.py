@@ -267,11 +267,18 @@ class RavenEnv(TaskEnv):
             time.sleep(0.05)  # the run level arrives at 1 kHz; 20 checks a second suffice
         log.warning("RavenEnv: pedal down after %.1f s: continuing", time.monotonic() - start)
 
-    def _calibrate(self, attempts: int = 3) -> None:
+    def _held_since(self, t_s: float) -> bool:
+        """Whether the link refused motion for a stale state or frame after ``t_s`` (monotonic)."""
+        passing = ("robot state stale", "tracking lost")
+        events = getattr(self.link, "events", [])
+        return any(e.end_s >= t_s and e.reason.startswith(passing) for e in events)
+
+    def _calibrate(self, attempts: int = 5) -> None:
         """Estimate the image Jacobians; a pedal let go meanwhile pauses, then starts again.
 
-        A calibration whose moves a passing hold refused (a state or frame stalled on a loaded
-        machine) is tried again, ``attempts`` times in all.
+        A calibration whose moves the link refused for a state or frame that stalled and came
+        back (a loaded machine) is tried again, ``attempts`` times in all; any other failure
+        raises at once.
         """
         failed = 0
         while True:
@@ -287,7 +294,7 @@ class RavenEnv(TaskEnv):
                     raise self._stop(fault) from exc
                 if self.link.engaged_since(start):
                     failed += 1
-                    if failed >= attempts:
+                    if failed >= attempts or not self._held_since(start):
                         raise
                     log.warning("RavenEnv: calibration failed (%s); calibrating again", exc)
                 # else the pedal went up: the guard pauses, then the calibration starts again
