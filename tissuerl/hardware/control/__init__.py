@@ -1,4 +1,5 @@
-"""Pure control, no ROS: the uncalibrated visual servo and the safety checks of every increment.
+"""Pure control, no ROS: the uncalibrated visual servo, the safety checks of every increment,
+and the faults that stop a run.
 
 Examples:
     >>> from tissuerl.hardware.control import RunLevel, SafetyLimits
@@ -8,6 +9,17 @@ Examples:
 
 from __future__ import annotations
 
+from tissuerl.hardware.control.faults import (
+    FAULT_CAUSES,
+    FaultLimits,
+    RavenCameraStale,
+    RavenEStopped,
+    RavenFault,
+    RavenPedalTimeout,
+    RavenStateStale,
+    RavenTrackingLost,
+    robot_fault,
+)
 from tissuerl.hardware.control.safety import (
     RunLevel,
     SafetyInputs,
@@ -24,7 +36,15 @@ from tissuerl.hardware.control.servo import (
 )
 
 __all__ = [
+    "FAULT_CAUSES",
+    "FaultLimits",
     "ImageJacobian",
+    "RavenCameraStale",
+    "RavenEStopped",
+    "RavenFault",
+    "RavenPedalTimeout",
+    "RavenStateStale",
+    "RavenTrackingLost",
     "RunLevel",
     "SafetyInputs",
     "SafetyLimits",
@@ -34,4 +54,5 @@ __all__ = [
     "VisualServo",
     "WristMeasure",
     "max_fraction_inside",
+    "robot_fault",
 ]

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from tissuerl.hardware.control.faults import FaultLimits
 from tissuerl.hardware.env.config import Box, RosBackendConfig, parse_workspace
 from tissuerl.hardware.env.raven_env import RavenEnv, RavenEnvConfig
 from tissuerl.hardware.ros.link import RavenConnectionError
@@ -149,7 +150,10 @@ def _workspace(config: RosBackendConfig, wrist_px: np.ndarray) -> tuple[Box, ...
 
 
 def make_ros_env(
-    config: RosBackendConfig | Any = None, task_config: RavenEnvConfig | None = None
+    config: RosBackendConfig | Any = None,
+    task_config: RavenEnvConfig | None = None,
+    *,
+    fault_limits: FaultLimits | None = None,
 ) -> RavenEnv:
     """Connect to the robot and the camera and return the calibrated env.
 
@@ -161,10 +165,13 @@ def make_ros_env(
             ``argparse.Namespace`` of the old ``add_ros_arguments`` is still accepted for one
             release (deprecated).
         task_config: task settings.
+        fault_limits: when a stalled robot, camera or pedal stops the run (the defaults of
+            :class:`~tissuerl.hardware.control.faults.FaultLimits`).
 
     Raises:
         RavenConnectionError: no master, robot, camera or markers in time.
         RavenVersionError: the robot's ``raven_state`` is another version.
+        RavenFault: a fault stopped the calibration.
     """
     from tissuerl.hardware.control.safety import SafetyLimits
     from tissuerl.hardware.ros.camera import RosImageSource
@@ -198,6 +205,7 @@ def make_ros_env(
             config=task,
             from_pixels=ros.from_pixels,
             owned=tuple(owned),
+            fault_limits=fault_limits,
         )
     except BaseException:
         for part in owned:
