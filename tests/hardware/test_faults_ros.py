@@ -102,13 +102,86 @@ def test_occluded_marker(driven) -> None:
     assert "tracking lost" in held
 
 
-def test_motion_never_leaves_the_robot_box(driven) -> None:
-    fake, link = driven
-    time.sleep(1.5)
+class Pusher(threading.Thread):
+    """Drives both arms hard at the walls: long seeded random moves, a fresh budget each phase.
+
+    Each 0.3 s phase commands 15 mm along a seeded random direction, weighted toward image x (the
+    image square binds), robot z (barely visible in the image: the robot box binds) or neither,
+    far more than one message may carry, so the link sends at the per-message cap.
+    """
+
+    def __init__(self, link, markers, seed: int = 0) -> None:  # noqa: ANN001
+        super().__init__(daemon=True)
+        self.link, self.markers = link, markers
+        self.rng = np.random.default_rng(seed)
+        self.stop = threading.Event()
+        self.phases = 0
+
+    def run(self) -> None:
+        from tissuerl.hardware.fake.kinematic_world import FakeWorld
+
+        self.link.set_image_jacobian(FakeWorld().px_per_um)
+        phase_end, after = 0.0, 0.0
+        while not self.stop.is_set():
+            px, measured = self.markers(after, 0.2)
+            after = measured
+            self.link.set_tracking(px, measured)
+            if time.monotonic() > phase_end:
+                weights = [(4, 1, 0.2), (0.3, 0.3, 4), (1, 1, 1)][self.phases % 3]
+                d = self.rng.normal(size=(2, 3)) * weights
+                self.link.start_period()
+                self.link.command(15_000.0 * d / np.linalg.norm(d, axis=1, keepdims=True))
+                self.phases, phase_end = self.phases + 1, time.monotonic() + 0.3
+
+
+def test_random_pushes_meet_but_never_pass_the_cap_the_robot_box_and_the_image_square(
+    start_fake_raven,
+) -> None:
+    """Seeded moves far past every limit: each is reached (the robot ends up at the box's and the
+    square's walls, messages at the cap) and none is passed. Were a limit not applied by the link,
+    a planner's long move would drive the wrist out of the camera's view or the arm out of its
+    safe box, or send the robot a jump larger than its clients may send at 1 kHz."""
+    from tissuerl.hardware.ros.camera import MarkerTopicSource
+    from tissuerl.hardware.ros.link import RavenLink
+
+    fake = start_fake_raven()
+    with MarkerTopicSource() as markers, RavenLink(limits=LIMITS) as link:
+        pusher = Pusher(link, markers)
+        pusher.start()
+        try:
+            deadline = time.monotonic() + 30.0
+            while time.monotonic() < deadline and pusher.is_alive():
+                reasons = " ".join(e.reason for e in link.events)
+                walls = "robot box limit" in reasons and "image workspace limit" in reasons
+                if (walls and pusher.phases >= 12) or pusher.phases >= 40:
+                    break
+                time.sleep(0.1)
+        finally:
+            pusher.stop.set()
+            pusher.join(2.0)
+        events = link.events
+
     applied = fake.commands(("applied",))
-    assert applied
-    lo, hi = np.asarray(BOX_UM)[:, 0], np.asarray(BOX_UM)[:, 1]
-    for c in applied:
-        pos = np.asarray(c["pos"])
-        assert np.all(pos >= lo) and np.all(pos <= hi)
-        assert np.all(np.linalg.norm(c["incr"], axis=1) <= LIMITS.max_step_um)
+    assert pusher.phases >= 12 and len(applied) > 100, (pusher.phases, len(applied))
+    sent = fake.commands(("applied", "discarded", "dropped", "lost"))
+    norms = np.array([np.linalg.norm(c["incr"], axis=1) for c in sent])
+    assert norms.max() <= LIMITS.max_step_um
+    # whole microns toward zero along a capped direction: within sqrt(3) um of the cap
+    assert norms.max() >= LIMITS.max_step_um - np.sqrt(3), norms.max()
+
+    lo_um, hi_um = np.asarray(BOX_UM)[:, 0], np.asarray(BOX_UM)[:, 1]
+    lo_px, hi_px = np.asarray(WORKSPACE_PX)[:, 0], np.asarray(WORKSPACE_PX)[:, 1]
+    pos = np.array([c["pos"] for c in applied])  # [N, A, 3]
+    px = np.array([c["wrist_px"] for c in applied])  # [N, A, 2]
+    assert np.all(pos >= lo_um) and np.all(pos <= hi_um), (pos.min(0), pos.max(0))
+    assert np.all(px >= lo_px) and np.all(px <= hi_px), (px.min(0), px.max(0))
+    # the link reports each wall it met
+    reasons = [e.reason for e in events]
+    assert any("robot box limit" in r for r in reasons), reasons
+    assert any("image workspace limit" in r for r in reasons), reasons
+    # the walls were reached, not merely approached: within two messages of a box face, and
+    # within the margin (plus a message's worth of pixels) of a square's edge
+    to_box = np.minimum(pos - lo_um, hi_um - pos).min()
+    to_square = np.minimum(px - lo_px, hi_px - px).min()
+    assert to_box <= 2 * LIMITS.max_step_um, to_box
+    assert to_square <= LIMITS.margin_px + 2.0, to_square
