@@ -94,3 +94,18 @@ def test_ticks_send_at_the_cap_and_keep_the_remainder(link) -> None:
     np.testing.assert_array_equal(total, [[250, 0, 0], [0, 0, -30]])
     np.testing.assert_allclose(link.pending_um(), [[0.5, 0, 0], [0, 0, 0]])
     assert link.events == []  # nothing was refused: the cap is the link's pacing, not a limit
+
+
+def test_the_robot_box_counts_what_was_sent_after_the_last_report(link) -> None:
+    """Ticks come at 500 Hz, reports at 1 kHz, but a loaded machine delivers a report late: the
+    box is checked where the arm will be once what was already sent arrives. Checked on the
+    report alone, every message sent before the next report would be allowed to the same face
+    (the arm passing it by a message per tick: found by the random-push test under load)."""
+    now = set_state(link, [[900.0, 0, 0], [0, 0, 0]])
+    link.move(np.array([[60.0, 0, 0], [0, 0, 0]]))
+    np.testing.assert_array_equal(link._tick(now + 0.001), [[60, 0, 0], [0, 0, 0]])
+    link.move(np.array([[60.0, 0, 0], [0, 0, 0]]))  # no new report: the arm is at 960 um
+    np.testing.assert_array_equal(link._tick(now + 0.003), [[40, 0, 0], [0, 0, 0]])
+    link.move(np.array([[60.0, 0, 0], [0, 0, 0]]))
+    np.testing.assert_array_equal(link._tick(now + 0.005), np.zeros((2, 3)))
+    assert link.events[-1].reason == "arm 0: robot box limit"

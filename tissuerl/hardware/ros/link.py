@@ -361,10 +361,16 @@ class RavenLink:
                 - self._pos_at_track
                 + self.sent_since_um(state.received_s)
             )
+        # The robot box is checked where the arm will be once what was sent after the last
+        # report arrives: on a late report the reported position alone lets every message
+        # sent meanwhile pass the same face (found by the random-push test under load).
+        pos_um = None
+        if state is not None:
+            pos_um = state.pos_um[: self.num_arms] + self.sent_since_um(state.received_s)
         return SafetyInputs(
             runlevel=None if state is None else int(state.runlevel),
             state_age_s=np.inf if state is None else now - state.received_s,
-            pos_um=None if state is None else state.pos_um[: self.num_arms],
+            pos_um=pos_um,
             wrist_px=self._wrist_px,
             tracking_age_s=now - self._track_s,
             moved_since_track_um=self._moved_since_track,
