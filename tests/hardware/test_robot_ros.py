@@ -149,21 +149,35 @@ def test_ctrl_c_stops_motion_and_exits_cleanly(start_fake_raven) -> None:
         text=True,
         start_new_session=True,
     )
+
+    def moved() -> list[dict]:
+        return [c for c in fake.commands(("applied",)) if np.any(c["incr"])]
+
     try:
         assert proc.stdout.readline().strip() == "moving"
-        time.sleep(0.5)
+        deadline = time.monotonic() + 10.0  # bounds a broken run only: we wait for an event
+        while not moved() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert moved(), "the robot never moved before Ctrl-C"
         proc.send_signal(signal.SIGINT)
-        t_int = time.time()
         proc.wait(timeout=10)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    time.sleep(0.2)
-    cmds = fake.commands(("applied",))
-    assert any(np.any(c["incr"]) for c in cmds if c["t"] < t_int)  # it was moving
-    assert not any(np.any(c["incr"]) for c in cmds if c["t"] > t_int + 0.1)  # and stopped
-    assert not np.any(cmds[-1]["incr"])  # the last message is a hold
+    # The close's hold is the link's last message, published synchronously before the process
+    # exited: wait until the node has logged it, then judge by sequence, not by time.
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:
+        cmds = fake.commands(("applied", "dropped", "lost"))
+        if cmds and not np.any(cmds[-1]["incr"]):
+            break
+        time.sleep(0.02)
+    last = max(cmds, key=lambda c: c["seq"])
+    assert not np.any(last["incr"]), last  # the last message the robot got is a hold
+    assert all(c["seq"] < last["seq"] for c in cmds if np.any(c["incr"]))  # nothing after it
+    total_x = sum(c["incr"][0][0] for c in fake.commands(("applied",)))
+    assert 0 < total_x < 20_000  # the 10 s move was cut short, not finished
     assert proc.returncode != 0  # KeyboardInterrupt reached the user, after the clean close
 
 
