@@ -143,3 +143,15 @@ def test_the_image_square_margins_and_reasons() -> None:
     )
     assert not allowed.any()
     assert reason == "arm 0: outside image workspace, no image Jacobian"
+
+
+def test_a_capped_move_is_cut_again_by_the_image_square() -> None:
+    """Cap then image square: the square's fraction applies to the capped move, not in place
+    of the cap (which would let a long move carry the wrist past the square's margin)."""
+    monitor = SafetyMonitor(SafetyLimits(workspace_px=SQUARE, margin_px=3.0))
+    jac = np.tile(np.array([[0.01, 0.0, 0.0], [0.0, 0.01, 0.0]]), (2, 1, 1))
+    px = np.array([[104.0, 150.0], [350.0, 150.0]])  # 1 px (100 um) inside the margin
+    kw = dict(wrist_px=px, tracking_age_s=0.0, px_per_um=jac)
+    allowed, reason = monitor.check(np.array([[-300.0, 0, 0], [0, 0, 0]]), inputs(**kw))
+    np.testing.assert_allclose(allowed, [[-100, 0, 0], [0, 0, 0]])
+    assert reason == "arm 0: image workspace limit"
