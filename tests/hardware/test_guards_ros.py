@@ -122,19 +122,17 @@ def test_non_finite_actions_are_refused_before_anything_moves(raven_env) -> None
     assert not moving(fake, t0)
 
 
-def test_tracking_lost_holds_the_robot_and_truncates_the_episode(raven_env) -> None:
-    """A wrist hidden from the camera: the step reports ``truncated`` and the link holds, so a
-    rollout ends instead of driving an arm the camera cannot see."""
+def test_tracking_lost_holds_the_robot_and_stops_the_episode(raven_env) -> None:
+    """A wrist hidden from the camera: the step raises ``RavenTrackingLost`` and the link
+    holds, so a loop stops instead of driving an arm the camera cannot see."""
+    from tissuerl.hardware import RavenTrackingLost
+
     env, fake = raven_env
     assert not step(env, [[1.0, 0.0], [0.0, 1.0]])["truncated"].item()
     fake.fault(occlude=["wrist1"])
-    seen = None
-    for _ in range(5):  # the tracker reports the wrist lost once its filter gives up on it
-        seen = step(env, [[2.0, 0.0], [0.0, 2.0]])
-        if seen["truncated"].item():
-            break
-    assert seen["truncated"].item() and seen["done"].item()
-    assert not seen["terminated"].item()
+    with pytest.raises(RavenTrackingLost, match="wrist|robot|marker"):
+        for _ in range(8):  # the tracker reports the wrist lost once its filter gives up on it
+            step(env, [[2.0, 0.0], [0.0, 2.0]])
     assert "tracking lost" in (env.link.hold_reason() or ""), env.link.hold_reason()
     t_held = time.time()
     env.link.command(np.array([[500.0, 0, 0], [0, 500.0, 0]]))
