@@ -187,3 +187,43 @@ def start_fake_raven(ros_node: str, tmp_path: Path):
         for proc in started:
             _kill_group(proc)
         fault_pub.unregister()
+
+
+# Each arm's image square around the fake Raven's home wrists, pixels.
+WORKSPACE_PX = (((182.0, 260.0), (262.0, 340.0)), ((382.0, 260.0), (462.0, 340.0)))
+
+
+@pytest.fixture
+def fake_raven_env(start_fake_raven):
+    """``with fake_raven_env(target_offset_px, from_pixels=...) as (env, fake, truth)``: a
+    RavenEnv on a fresh fake Raven with the link's image squares, the tracker labelled from
+    the fake's ground truth, the target the tissue's start plus ``target_offset_px``."""
+    vision = pytest.importorskip("tissuerl.vision")
+    from tissuerl.hardware.control.safety import SafetyLimits
+    from tissuerl.hardware.env.raven_env import RavenEnv, RavenEnvConfig
+    from tissuerl.hardware.ros.camera import MarkerTopicSource, RosImageSource
+    from tissuerl.hardware.ros.link import RavenLink
+
+    @contextlib.contextmanager
+    def make(target_offset_px, *, from_pixels: bool = False):
+        fake = start_fake_raven()
+        with RosImageSource() as camera, MarkerTopicSource() as truth:
+            start = truth.markers(timeout_s=5.0)
+            tracker = vision.MarkerTracker()
+            tracker.reset(expected={"robot": start[:2], "tissue": start[2:]})
+            # 0.25 s stale limit: a shared 2-core CI box stalls the fake's 1 kHz loop > 50 ms
+            limits = SafetyLimits(
+                workspace_px=WORKSPACE_PX, state_timeout_s=0.25, tracking_timeout_s=0.5
+            )
+            with RavenLink(limits=limits) as link:
+                env = RavenEnv(
+                    link,
+                    camera,
+                    tracker,
+                    target_px=start[2:] + target_offset_px,
+                    config=RavenEnvConfig(control_period=0.5),
+                    from_pixels=from_pixels,
+                )
+                yield env, fake, truth
+
+    return make

@@ -58,31 +58,11 @@ def test_motion_commanded_in_a_hold_never_reaches_the_robot_after_it(start_fake_
 
 
 @pytest.fixture
-def raven_env(start_fake_raven):
+def raven_env(fake_raven_env):
     """RavenEnv on the fake Raven with the link's image squares; yields (env, fake)."""
-    vision = pytest.importorskip("tissuerl.vision")
-    from tissuerl.hardware.env.raven_env import RavenEnv, RavenEnvConfig
-    from tissuerl.hardware.ros.camera import MarkerTopicSource, RosImageSource
-    from tissuerl.hardware.ros.link import RavenLink
-
-    fake = start_fake_raven()
-    with RosImageSource() as camera, MarkerTopicSource() as truth:
-        start = truth.markers(timeout_s=5.0)
-        tracker = vision.MarkerTracker()
-        tracker.reset(expected={"robot": start[:2], "tissue": start[2:]})
-        limits = SafetyLimits(
-            workspace_px=WORKSPACE_PX, state_timeout_s=0.25, tracking_timeout_s=0.5
-        )
-        with RavenLink(limits=limits) as link:
-            env = RavenEnv(
-                link,
-                camera,
-                tracker,
-                target_px=start[2:] + 8.0,  # far from success: only a loss ends the episode
-                config=RavenEnvConfig(control_period=0.5),
-            )
-            env.reset()
-            yield env, fake
+    with fake_raven_env(8.0) as (env, fake, _):  # far from success: only a loss ends it
+        env.reset()
+        yield env, fake
 
 
 def step(env, action) -> TensorDict:  # noqa: ANN001

@@ -10,37 +10,12 @@ import torch
 
 pytestmark = pytest.mark.ros
 
-WORKSPACE_PX = (((182.0, 260.0), (262.0, 340.0)), ((382.0, 260.0), (462.0, 340.0)))
-
 
 @pytest.fixture
-def raven_env(start_fake_raven):
-    vision = pytest.importorskip("tissuerl.vision")
-    from tissuerl.hardware.control.safety import SafetyLimits
-    from tissuerl.hardware.env.raven_env import RavenEnv, RavenEnvConfig
-    from tissuerl.hardware.ros.camera import MarkerTopicSource, RosImageSource
-    from tissuerl.hardware.ros.link import RavenLink
-
-    fake = start_fake_raven()
-    with RosImageSource() as camera, MarkerTopicSource() as truth:
-        start = truth.markers(timeout_s=5.0)
-        tracker = vision.MarkerTracker()
-        tracker.reset(expected={"robot": start[:2], "tissue": start[2:]})
-        target = start[2:] + np.array([[3.0, 2.0], [-2.0, 3.0], [2.0, -1.0], [-1.0, -2.0]])
-        # 0.2 s stale limit: a shared 2-core CI box stalls the fake's 1 kHz loop for > 50 ms
-        limits = SafetyLimits(
-            workspace_px=WORKSPACE_PX, state_timeout_s=0.25, tracking_timeout_s=0.5
-        )
-        with RavenLink(limits=limits) as link:
-            env = RavenEnv(
-                link,
-                camera,
-                tracker,
-                target_px=target,
-                config=RavenEnvConfig(control_period=0.5),
-                from_pixels=True,
-            )
-            yield env, fake, truth
+def raven_env(fake_raven_env):
+    offset = np.array([[3.0, 2.0], [-2.0, 3.0], [2.0, -1.0], [-1.0, -2.0]])
+    with fake_raven_env(offset, from_pixels=True) as parts:
+        yield parts
 
 
 def test_check_env_specs_against_the_fake_raven(raven_env) -> None:
