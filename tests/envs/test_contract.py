@@ -203,3 +203,21 @@ def test_clipped_is_reported_per_step_in_a_rollout(make) -> None:
     env.reset()  # a new episode must not rewrite what an earlier step returned
     assert last["clipped"].tolist() == [True, False]
     env.close()
+
+
+def test_a_backend_reporting_lost_truncates_the_episode() -> None:
+    """``_read``'s ``"lost"`` flags end an episode (``truncated``, never ``terminated``): a
+    backend that can no longer observe its tissue stops a rollout instead of feeding a planner
+    stale positions."""
+
+    class Blind(KinematicEnv):
+        def _read(self):
+            out = super()._read()
+            out["lost"] = self._steps >= 2  # the camera is gone from the second step on
+            return out
+
+    env = Blind(seed=0)
+    out = env.rollout(10, _policy(0), break_when_any_done=True)
+    assert out.shape[0] == 2
+    assert out["next", "truncated"][:, 0].tolist() == [False, True]
+    assert not out["next", "terminated"].any()
