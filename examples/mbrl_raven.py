@@ -178,8 +178,12 @@ def load_demos(args, env, learner) -> int:
             seed=args.seed,
         )  # fmt: skip
     else:
+        from tissuerl.envs import task_entry
+
+        # the task's default demonstrations (e.g. "camera": recorded by the paper's camera)
+        config = task_entry(args.task).demo_config()
         paths = demos.record_scripted_demos(
-            args.out / "demos", num_demos=args.num_demos, seed=args.seed, config=env.config
+            args.out / "demos", num_demos=args.num_demos, seed=args.seed, config=config
         )
     summary = demos.load_demonstrations(paths, buffer=learner.buffers.demos, control_period=period)
     print(f"demonstrations: {summary}", file=sys.stderr)
@@ -435,7 +439,7 @@ def write_results(args, env, result, target, summary: dict, t0: float) -> None:
     plot_error_curves(
         {f"{args.mode} / {args.planner}": errors},
         args.out / "error.png",
-        threshold_px2=env.task_spec.success_px2,
+        threshold_px2=float(env.episode_success_px2.reshape(-1)[0]),
         title=f"{args.mode.upper()} on the {args.backend} backend ({args.task})",
     )
     if result.frames:
@@ -449,7 +453,8 @@ def write_results(args, env, result, target, summary: dict, t0: float) -> None:
         actions=len(errors) - 1,
         success=success_action >= 0,
         success_action=success_action,
-        success_px2=env.task_spec.success_px2,
+        success_px2=float(env.episode_success_px2.reshape(-1)[0]),
+        target_floor_px2=float(env.target_floor_px2.reshape(-1)[0]),
         target_px=target.tolist(),
         seed=args.seed,
         candidates=args.candidates,

@@ -33,6 +33,6 @@ def rms_px(error_px2: torch.Tensor, num_points: int) -> torch.Tensor:
     return (error_px2 / num_points).sqrt()
 
 
-def is_success(error_px2: torch.Tensor, success_px2: float) -> torch.Tensor:
+def is_success(error_px2: torch.Tensor, success_px2: float | torch.Tensor) -> torch.Tensor:
     """True where the total error is below the stopping threshold (the paper's 50 px²)."""
     return error_px2 < success_px2

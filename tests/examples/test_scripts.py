@@ -108,8 +108,8 @@ def test_fig8_lfd_vs_rl(tmp_path):
 
 
 def test_bench_env(tmp_path):
-    stdout = run("benchmarks/bench_env.py", ["--steps", "2"], tmp_path)
-    for obs in ("state", "pixels"):
+    stdout = run("benchmarks/bench_env.py", ["--steps", "2", "--task", "unreachable"], tmp_path)
+    for obs in ("state", "pixels", "task unreachable"):
         figure(rf"^{obs}\s+NUMBER\s", stdout)  # ms/step
         figure(rf"^{obs}\s+\S+\s+NUMBER$", stdout)  # x real time
     figure(r"one by one :\s+NUMBER ms", stdout)

@@ -119,10 +119,15 @@ class TaskEnv(EnvBase):
 
     and, for reachable targets, ``_settled_tissue(wrist_px, index)``: where the tissue points
     settle with the wrists held at ``[A, 2]`` pixels (the episode's state left untouched, or
-    restored). Class attributes: ``renders`` (the backend can fill ``pixels``, which makes
-    ``obs_source="vision"`` available by tracking them), ``tracks_itself`` (its positions are
-    already a tracker's, as on a robot), ``target_margin_px`` (sampled wrist placements stay
-    this far inside the squares).
+    restored). Where targets may be unreachable, ``_target_floor(target_px, index)`` returns the
+    best total error the wrists can reach for a target (px²); the episode then succeeds below
+    that floor plus ``success_px2`` (:attr:`episode_success_px2`). Class attributes: ``renders``
+    (the backend can fill ``pixels``, which makes ``obs_source="vision"`` available by tracking
+    them), ``tracks_itself`` (its positions are already a tracker's, as on a robot),
+    ``target_margin_px`` (sampled wrist placements stay this far inside the squares); instance
+    attribute ``target_draw``: ``"settled"`` (default targets are reachable) or
+    ``"per_point"`` (each point's target from its own wrist placement, as the paper's, which
+    two arms cannot always reach together).
 
     Args:
         spec: the task's counts, bounds, timing and thresholds (any config with those fields).
@@ -139,6 +144,7 @@ class TaskEnv(EnvBase):
     renders = False
     tracks_itself = False
     target_margin_px = 0.0
+    target_draw = "settled"
 
     def __init__(
         self,
@@ -177,6 +183,7 @@ class TaskEnv(EnvBase):
         self._targets = np.zeros((n, s.num_points, 2))
         self._clipped = np.zeros((n, s.num_arms), dtype=bool)
         self._residual = np.zeros((n, s.num_arms))
+        self._floor = np.zeros(n)
         self._rng = np.random.default_rng(seed)
 
     # -- what backends share -------------------------------------------------------------
@@ -213,30 +220,59 @@ class TaskEnv(EnvBase):
             self._wrist_px(), action, self.task_spec.max_step_px, self._workspaces()
         )
 
-    def sample_target(
-        self, rng: np.random.Generator | int | None = None, *, index: int = 0
-    ) -> torch.Tensor:
-        """A reachable target: where the tissue points settle for a random wrist placement.
+    @property
+    def episode_success_px2(self) -> torch.Tensor:
+        """Each tissue's success threshold this episode, px², ``[*B]``: ``success_px2`` plus
+        the target's floor (the best error reachable; 0 for reachable targets)."""
+        thresholds = self.task_spec.success_px2 + self._floor
+        return torch.as_tensor(thresholds, dtype=torch.float32).reshape(self.batch_size)
 
-        The wrists' placement is uniform in their workspace squares (``target_margin_px``
-        inside); the backend reports where the tissue settles there (a simulator on a saved
-        and restored state, a robot by driving there and back).
+    @property
+    def target_floor_px2(self) -> torch.Tensor:
+        """Each tissue's target floor this episode, px², ``[*B]`` (0: reachable)."""
+        return torch.as_tensor(self._floor, dtype=torch.float32).reshape(self.batch_size)
+
+    def sample_target(
+        self,
+        rng: np.random.Generator | int | None = None,
+        *,
+        index: int = 0,
+        draw: str | None = None,
+    ) -> torch.Tensor:
+        """A target from the tissue's own response to random wrist placements.
+
+        ``"settled"``: where the tissue points settle for one wrist placement, uniform in the
+        workspace squares (``target_margin_px`` inside): reachable by construction.
+        ``"per_point"``: each point's target is where that point settles for a placement of
+        its own, as the paper's predetermined targets, which two arms cannot always reach
+        together. The backend reports where the tissue settles (a simulator on a saved and
+        restored state, a robot by driving there and back).
 
         Args:
             rng: a generator, a seed, or None for the env's own generator.
             index: which tissue of a batch.
+            draw: ``"settled"`` or ``"per_point"`` (default: the env's ``target_draw``).
 
         Returns:
             Target tissue-point pixels ``[P, 2]``, float32.
         """
+        draw = self.target_draw if draw is None else draw
+        if draw not in ("settled", "per_point"):
+            raise ValueError(f"draw must be 'settled' or 'per_point', got {draw!r}")
         if rng is None:
             rng = self._rng
         elif not isinstance(rng, np.random.Generator):
             rng = np.random.default_rng(rng)
         ws = self._workspaces()[index]
         m = self.target_margin_px
-        wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
-        return torch.as_tensor(self._settled_tissue(wrist, index), dtype=torch.float32)
+        if draw == "settled":
+            wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
+            return torch.as_tensor(self._settled_tissue(wrist, index), dtype=torch.float32)
+        target = np.empty((self.num_points, 2))
+        for p in range(self.num_points):
+            wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
+            target[p] = self._settled_tissue(wrist, index)[p]
+        return torch.as_tensor(target, dtype=torch.float32)
 
     # -- specs -----------------------------------------------------------------------------
     def _make_specs(self) -> None:
@@ -289,6 +325,7 @@ class TaskEnv(EnvBase):
                 self._targets[i] = given[i]
             else:
                 self._targets[i] = self._default_target(int(i))
+            self._floor[i] = self._target_floor(self._targets[i], int(i))
             self._steps[i] = 0
             self._clipped[i] = False
             self._residual[i] = 0.0
@@ -343,7 +380,7 @@ class TaskEnv(EnvBase):
             value = torch.as_tensor(np.asarray(value), device=self.device)
             out[key] = value.reshape(*bs, *value.shape[1:])
         flags = {
-            "terminated": is_success(error, s.success_px2),
+            "terminated": is_success(error, self.episode_success_px2.reshape(*bs, 1)),
             "truncated": torch.as_tensor((self._steps >= s.max_steps) | lost).reshape(*bs, 1),
         }
         for key, flag in flags.items():
@@ -371,3 +408,7 @@ class TaskEnv(EnvBase):
 
     def _settled_tissue(self, wrist_px: np.ndarray, index: int) -> np.ndarray:
         raise NotImplementedError(f"{type(self).__name__} cannot sample reachable targets")
+
+    def _target_floor(self, target_px: np.ndarray, index: int) -> float:
+        """The best total error reachable for ``target_px`` ``[P, 2]``, px² (0: reachable)."""
+        return 0.0

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from torchrl.envs import EnvBase
@@ -39,12 +39,22 @@ class TaskEntry:
         env: the backend class, or any callable ``(config, **kwargs) -> EnvBase``.
         config: the task's frozen configuration (a dataclass).
         description: one line for listings and ``--help``.
+        env_kwargs: the task's own defaults for the env's options (e.g. ``obs_source``),
+            under the caller's overrides.
+        demo_task: the task whose configuration records the default (scripted)
+            demonstrations, when not this one (e.g. the same tissue seen by another camera).
     """
 
     name: str
     env: Callable[..., EnvBase]
     config: Any
     description: str = ""
+    env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    demo_task: str | None = None
+
+    def demo_config(self) -> Any:
+        """The configuration the default demonstrations of this task are recorded with."""
+        return self.config if self.demo_task is None else task_entry(self.demo_task).config
 
     def make_config(self, **fields: Any) -> Any:
         """The task's configuration with some fields replaced."""
@@ -60,6 +70,8 @@ def register_task(
     config: Any,
     env: Callable[..., EnvBase] | None = None,
     description: str = "",
+    env_kwargs: Mapping[str, Any] | None = None,
+    demo_task: str | None = None,
     overwrite: bool = False,
 ) -> TaskEntry:
     """Register a task under ``name``.
@@ -69,6 +81,9 @@ def register_task(
         config: its frozen dataclass configuration.
         env: the backend class (default :class:`~tissuerl.envs.TissueEnv`).
         description: one line shown by listings.
+        env_kwargs: defaults for the env's options (``make``'s overrides win).
+        demo_task: the registered task whose configuration records this task's default
+            demonstrations (default: this task's own).
         overwrite: replace a task of the same name instead of raising.
 
     Raises:
@@ -80,7 +95,8 @@ def register_task(
         from tissuerl.envs.tissue_env import TissueEnv
 
         env = TissueEnv
-    return _TASKS.add(name, TaskEntry(name, env, config, description), overwrite=overwrite)
+    entry = TaskEntry(name, env, config, description, dict(env_kwargs or {}), demo_task)
+    return _TASKS.add(name, entry, overwrite=overwrite)
 
 
 def list_tasks() -> list[str]:
@@ -112,7 +128,7 @@ def make(name: str = "paper", **overrides: Any) -> EnvBase:
     entry = task_entry(name)
     fields = {f.name for f in dataclasses.fields(entry.config)}
     config_kw = {k: v for k, v in overrides.items() if k in fields}
-    env_kw = {k: v for k, v in overrides.items() if k not in fields}
+    env_kw = {**entry.env_kwargs, **{k: v for k, v in overrides.items() if k not in fields}}
     params, takes_any = _keywords(entry.env)
     unknown = sorted(k for k in env_kw if k not in params and not takes_any)
     if unknown:
@@ -141,13 +157,9 @@ def _keywords(factory: Callable) -> tuple[set[str], bool]:
 
 
 def _register_builtin() -> None:
-    from tissuerl.envs.task import TissueConfig
+    from tissuerl.envs.suite import register_builtin_tasks
 
-    register_task(
-        "paper",
-        config=TissueConfig(),
-        description="the paper's simulated tissue: 13 x 13 lattice, 90 px wrist squares",
-    )
+    register_builtin_tasks()
 
 
 _register_builtin()

@@ -40,6 +40,11 @@ class TissueConfig:
             tissue starts at rest with the wrists at their grasp points).
         min_area_ratio: an element whose signed area falls below this fraction of its rest area
             counts as inverted and ends the episode with :class:`TissueSimulationError`.
+        target_draw: ``"settled"``: sampled targets are where the tissue settles for one
+            random wrist placement (reachable); ``"per_point"``: each point's target comes
+            from a placement of its own (the paper's, not always reachable), and each
+            episode is judged against its target's floor (``tissuerl.envs.floor``):
+            success below floor + ``success_px2``.
     """
 
     scene: SceneConfig = SceneConfig()
@@ -54,12 +59,18 @@ class TissueConfig:
     grasp_jitter_nodes: int = 0
     init_wrist_px: float = 0.0
     min_area_ratio: float = 0.0
+    target_draw: str = "settled"
 
     def __post_init__(self) -> None:
         TaskSpec.of(self)  # the contract's own checks: counts, bound, period, thresholds
         if not self.workspace_half_px > 0:
             raise ValueError(
                 f"TissueConfig.workspace_half_px must be positive, got {self.workspace_half_px}"
+            )
+        if self.target_draw not in ("settled", "per_point"):
+            raise ValueError(
+                "TissueConfig.target_draw must be 'settled' or 'per_point', "
+                f"got {self.target_draw!r}"
             )
         if self.init_wrist_px > self.workspace_half_px:
             raise ValueError("TissueConfig.init_wrist_px must not exceed workspace_half_px")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import zlib
 from typing import TYPE_CHECKING
 
 import mujoco
@@ -10,6 +11,7 @@ import numpy as np
 import torch
 
 from tissuerl.envs.contract import TaskEnv
+from tissuerl.envs.floor import target_floor
 from tissuerl.envs.sim import step_period
 from tissuerl.envs.task import TissueConfig, TissueTask
 
@@ -17,6 +19,10 @@ if TYPE_CHECKING:
     from tissuerl.vision import TrackerConfig
 
 __all__ = ["TissueEnv"]
+
+#: Floors found so far, by scene, tissue parameters and target: the search costs about 1 s,
+#: and studies judge several methods on the same targets.
+_FLOORS: dict[tuple, float] = {}
 
 
 class TissueEnv(TaskEnv):
@@ -59,10 +65,14 @@ class TissueEnv(TaskEnv):
     The tissue at rest and the wrists at the grasp points (or a random settled offset with
     ``init_wrist_px``), with optional per-episode stiffness, damping and grasp randomisation.
     Targets are the reset input's ``target_px`` if given, else sampled reachable targets: the
-    tissue points' settled positions for a uniformly random wrist placement in the workspace.
+    tissue points' settled positions for a uniformly random wrist placement in the workspace
+    (with ``target_draw="per_point"``, each point's from a placement of its own: not always
+    reachable together).
 
     ## Episode End
-    ``terminated`` when the total error falls below ``success_px2`` (50 px²); ``truncated``
+    ``terminated`` when the total error falls below ``success_px2`` (50 px²), plus the
+    target's floor with ``target_draw="per_point"`` (the best error any wrist placement
+    reaches, ``tissuerl.envs.floor``; see ``episode_success_px2``); ``truncated``
     after ``max_steps`` (1,000). An inverted element or diverged physics raises
     :class:`~tissuerl.envs.sim.TissueSimulationError`.
 
@@ -115,6 +125,7 @@ class TissueEnv(TaskEnv):
             device=device,
         )
         n = self.batch_size.numel()
+        self.target_draw = self.config.target_draw
         self.tasks = [TissueTask(self.config) for _ in range(n)]
         self._targets[:] = np.stack([t.rest_tissue_px for t in self.tasks])
         self._pool = None
@@ -144,6 +155,31 @@ class TissueEnv(TaskEnv):
 
     def _settled_tissue(self, wrist_px: np.ndarray, index: int) -> np.ndarray:
         return self.tasks[index].settled_tissue(wrist_px)
+
+    def _target_floor(self, target_px: np.ndarray, index: int) -> float:
+        if self.target_draw != "per_point":
+            return 0.0  # reachable by construction
+        task = self.tasks[index]
+        key = (
+            task.sim.scene,
+            self.config,
+            task.sim.model.tendon_stiffness.tobytes(),
+            np.asarray(target_px, dtype=np.float32).tobytes(),
+        )
+        if key not in _FLOORS:
+            # the centres and a few seeded random placements: the floor is multimodal
+            rng = np.random.default_rng(zlib.crc32(key[-1]))
+            ws = task.workspace_px
+            starts = np.concatenate(
+                [
+                    0.5 * (ws[None, :, 0] + ws[None, :, 1]),
+                    rng.uniform(ws[:, 0], ws[:, 1], (4, *ws[:, 0].shape)),
+                ]
+            )
+            if len(_FLOORS) > 4096:
+                _FLOORS.clear()
+            _FLOORS[key] = target_floor(task, target_px, starts).floor_px2
+        return _FLOORS[key]
 
     def _move_wrists(self, desired_px: np.ndarray) -> np.ndarray:
         mocap = [t.sim.wrist_mocap_for_px(d) for t, d in zip(self.tasks, desired_px, strict=True)]

@@ -37,6 +37,7 @@ __all__ = [
     "mbrl_state",
     "run_lfd",
     "run_mbrl",
+    "episode_threshold",
     "success_threshold",
 ]
 
@@ -45,6 +46,14 @@ def success_threshold(env) -> float:
     """The env's success threshold on the total error, px² (the paper's 50 without one)."""
     spec = getattr(env, "task_spec", None) or getattr(env, "config", None)
     return float(getattr(spec, "success_px2", SUCCESS_PX2))
+
+
+def episode_threshold(env) -> float | torch.Tensor:
+    """This episode's success threshold, px²: per tissue ``[*B]`` where the env judges each
+    target against its floor (:attr:`~tissuerl.envs.TaskEnv.episode_success_px2`), else the
+    env's ``success_px2``."""
+    per_target = getattr(env, "episode_success_px2", None)
+    return success_threshold(env) if per_target is None else per_target
 
 
 def _planner_info(planner, observation: TensorDictBase) -> tuple[float, float]:
@@ -217,14 +226,16 @@ def control(
             action, and ``render(observation, None)`` after the last; frames are returned.
     """
     bs = env.batch_size
-    if threshold_px2 is None:
-        threshold_px2 = success_threshold(env)
     td = TensorDict({}, batch_size=bs)
     if target_px is not None:
         td.set("target_px", torch.as_tensor(target_px, dtype=torch.float32).reshape(*bs, -1, 2))
     if hasattr(planner, "reset"):
         planner.reset()
     obs = env.reset(td)
+    if (
+        threshold_px2 is None
+    ):  # after the reset: a task with unreachable targets has per-target floors
+        threshold_px2 = episode_threshold(env)
     errors = [obs.get("error_px2").squeeze(-1).clone()]
     success = torch.where(errors[0] < threshold_px2, 0, -1)
     h_stars, frames = [], []

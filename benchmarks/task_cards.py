@@ -1,0 +1,415 @@
+"""Difficulty cards of the registered tasks: how hard each is, measured the same way for all.
+
+Per task (``tissuerl.list_tasks()``, or the names given), on held-out seeds no test or tuning
+uses:
+
+- **Initial error** over ``--init-targets`` episodes (median and quartiles, px²) and marker
+  travel (each point's distance from its start to its target, median and 90th percentile).
+- **Nonlinearity**: one-step prediction R² on held-out transitions (random 5 px moves, the
+  exploration's) of a linear least-squares model and of the paper's MLP, fitted on the same
+  training transitions. A linear model that predicts as well as the MLP means a Jacobian is
+  all one needs.
+- **Success within ``--actions`` actions** on ``--targets`` held-out episodes of:
+  ``JacobianServo`` (model-free), LfD from ``--demos`` scripted demonstrations (the paper's
+  Algorithm 2) and RL after its ``--budget`` (Algorithm 1, then its fixed model), both with
+  the paper's simulation MPC (random shooting, N = 5,000, H = 5, step 5 / 2 / 1 px). Success
+  is the env's own test (below ``success_px2``, plus the target's floor where targets may be
+  unreachable).
+- **Simulation speed**: control periods per second without pixels, and as a multiple of real
+  time.
+
+Each method meets each episode with the same seed, so tissue parameters, start and target
+are the same for all three. Run:
+
+    python benchmarks/task_cards.py                  # every task, the paper's settings
+    python benchmarks/task_cards.py large soft       # a subset
+    python benchmarks/task_cards.py --quick          # a cheap smoke version (CI)
+    python benchmarks/task_cards.py --docs docs      # also write docs/tasks.md's cards and pictures
+
+It prints one card per task and writes ``task_cards.json`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+
+import tissuerl  # noqa: E402
+from tissuerl.envs import task_entry  # noqa: E402
+
+#: First seed of the held-out episodes (targets, starts, tissue parameters). Tests and tuning
+#: use other seeds (tests: below 5,000; tuning: 5,000-5,999).
+HELD_OUT_SEED = 9000
+
+
+@dataclasses.dataclass(frozen=True)
+class CardSettings:
+    """How much each card measures; the defaults are the paper's settings.
+
+    Args:
+        targets: held-out episodes per method.
+        init_targets: episodes for the initial-error statistics.
+        actions: actions per episode before giving up.
+        budget: RL exploration budget, actions (paper: 5,000).
+        pretrain_steps: LfD pretraining steps.
+        demos: scripted demonstrations for LfD (paper: 3).
+        candidates: MPC candidates (paper's simulation: 5,000).
+        horizon: MPC horizon (paper's simulation: 5).
+        fit_transitions: training transitions of the R² fit (the test set is a quarter of it).
+        fit_steps: Adam steps of the MLP fit.
+        speed_steps: env steps timed for the speed figure.
+        seed: seed of exploration, demonstrations, models and planners.
+    """
+
+    targets: int = 20
+    init_targets: int = 100
+    actions: int = 150
+    budget: int = 5000
+    pretrain_steps: int = 3000
+    demos: int = 3
+    candidates: int = 5000
+    horizon: int = 5
+    fit_transitions: int = 2000
+    fit_steps: int = 3000
+    speed_steps: int = 40
+    seed: int = 0
+
+
+QUICK = CardSettings(
+    targets=2, init_targets=3, actions=8, budget=200, pretrain_steps=20, demos=1,
+    candidates=200, horizon=3, fit_transitions=200, fit_steps=20, speed_steps=4,
+)  # fmt: skip
+
+
+def held_out(count: int, offset: int = 0) -> list[int]:
+    return list(range(HELD_OUT_SEED + offset, HELD_OUT_SEED + offset + count))
+
+
+def quartiles(x) -> list[float]:
+    return [float(v) for v in np.percentile(np.asarray(x, dtype=np.float64), [25, 50, 75])]
+
+
+# -- initial error and marker travel ---------------------------------------------------------
+def initial_errors(name: str, s: CardSettings) -> dict:
+    env = tissuerl.make(name, obs_source="state")
+    errors, travel, floors = [], [], []
+    for seed in held_out(s.init_targets):
+        env.set_seed(seed)
+        td = env.reset()
+        errors.append(float(td["error_px2"]))
+        travel += (td["target_px"] - td["tissue_px"]).norm(dim=-1).tolist()
+        floors.append(float(env.target_floor_px2))
+    env.close()
+    return {
+        "initial_error_px2_quartiles": quartiles(errors),
+        "travel_px_median": float(np.median(travel)),
+        "travel_px_p90": float(np.percentile(travel, 90)),
+        "floor_px2_quartiles": quartiles(floors),
+    }
+
+
+# -- nonlinearity: linear vs MLP one-step R² -------------------------------------------------
+def random_transitions(name: str, count: int, seed: int) -> TensorDict:
+    """Transitions of random 5 px moves (the exploration's), episodes of 100 actions."""
+    from tissuerl.data import to_transitions
+    from tissuerl.training import EpsilonGreedy
+
+    # the targets do not matter here: skip the per-point draws' floor searches
+    draw = {"target_draw": "settled"} if hasattr(task_entry(name).config, "target_draw") else {}
+    env = tissuerl.make(name, obs_source="state", batch_size=[5], seed=seed, **draw)
+    explore = EpsilonGreedy(env.num_arms, eps_start=1.0, eps_end=1.0, budget=1, seed=seed)
+    out, td, steps = [], env.reset(), 0
+    while sum(len(t) for t in out) < count:
+        td["action"] = explore.random_action(5).reshape(td["robot_px"].shape)
+        step = env.step(td)
+        out.append(to_transitions(step))
+        td = step["next"].exclude("reward", "done", "terminated", "truncated")
+        steps += 1
+        if steps % 100 == 0:
+            td = env.reset()
+    env.close()
+    return torch.cat(out)[:count]
+
+
+def nonlinearity(name: str, s: CardSettings) -> dict:
+    from tissuerl.models import r2_score, velocity_targets
+    from tissuerl.training import LfDConfig
+    from tissuerl.training.experiments import pretrained_lfd
+
+    data = random_transitions(name, s.fit_transitions + s.fit_transitions // 4, s.seed)
+    train, test = data[: s.fit_transitions], data[s.fit_transitions :]
+    p, a = train["tissue_px"].shape[-2], train["robot_px"].shape[-2]
+
+    def features(td):
+        n = td.batch_size[0]
+        parts = [td["tissue_px"].reshape(n, -1), td["robot_px"].reshape(n, -1)]
+        return torch.cat([*parts, td["action"].reshape(n, -1), torch.ones(n, 1)], -1).double()
+
+    coef = torch.linalg.lstsq(
+        features(train), velocity_targets(train).reshape(len(train), -1).double()
+    ).solution
+    linear = r2_score(features(test) @ coef, velocity_targets(test).double())
+    learner = pretrained_lfd(train, p, a, LfDConfig(pretrain_steps=s.fit_steps, seed=s.seed))
+    with torch.no_grad():
+        pred = learner.model.velocity(test["tissue_px"], test["robot_px"], test["action"])
+    mlp = r2_score(pred, velocity_targets(test))
+    return {"r2_linear": float(linear), "r2_mlp": float(mlp)}
+
+
+# -- success of the three methods -------------------------------------------------------------
+def run_episodes(name: str, s: CardSettings, make_controller) -> dict:
+    """Each held-out episode with a fresh controller; ``make_controller(env, i)`` returns
+    ``(planner, learner or None)``."""
+    from tissuerl.training import control
+
+    env = tissuerl.make(name)
+    actions, finals, floors = [], [], []
+    for i, seed in enumerate(held_out(s.targets, offset=500)):
+        planner, learner = make_controller(env, i)
+        env.set_seed(seed)
+        r = control(env, planner, max_actions=s.actions, learner=learner)
+        actions.append(int(r.success_action))
+        finals.append(float(r.final_error))
+        floors.append(float(env.target_floor_px2))
+    env.close()
+    ok = [k for k in actions if k >= 0]
+    return {
+        "success": len(ok) / len(actions),
+        "actions": actions,
+        "final_error_px2": finals,
+        "floor_px2": floors,
+        "median_actions_of_successes": float(np.median(ok)) if ok else None,
+    }
+
+
+def mpc(model, env, s: CardSettings, seed: int):
+    from tissuerl.training.builders import make_planner
+
+    return make_planner(
+        "random", model, workspace_px=env.workspace_px, seed=seed,
+        num_candidates=s.candidates, horizon=s.horizon,
+    )  # fmt: skip
+
+
+def jacobian(name: str, s: CardSettings) -> dict:
+    from tissuerl.planners import PlannerSettings, make_planner
+
+    def make(env, i):
+        spec = env.task_spec
+        settings = PlannerSettings(max_step_px=spec.max_step_px, seed=s.seed + i)
+        return make_planner(
+            "jacobian", None, workspace_px=env.workspace_px, settings=settings
+        ), None
+
+    return run_episodes(name, s, make)
+
+
+def lfd(name: str, s: CardSettings, demo_dir: Path) -> dict:
+    from tissuerl.data import make_buffer
+    from tissuerl.demos import load_demonstrations, record_scripted_demos
+    from tissuerl.training import LfDConfig
+    from tissuerl.training.experiments import pretrained_lfd
+
+    entry = task_entry(name)
+    paths = record_scripted_demos(
+        demo_dir, num_demos=s.demos, seed=s.seed, config=entry.demo_config()
+    )
+    buffer = make_buffer(100_000, seed=s.seed)
+    summary = load_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
+    config = LfDConfig(pretrain_steps=s.pretrain_steps, seed=s.seed)
+    env = tissuerl.make(name, obs_source="state")
+    pretrained = pretrained_lfd(buffer[: len(buffer)], env.num_points, env.num_arms, config)
+    env.close()
+
+    def make(env, i):
+        learner = copy.deepcopy(pretrained)
+        return mpc(learner.model, env, s, s.seed + i), learner
+
+    out = run_episodes(name, s, make)
+    out["demo_transitions"] = len(buffer)
+    out["demo_summary"] = str(summary)
+    return out
+
+
+def rl(name: str, s: CardSettings) -> dict:
+    from tissuerl.training import MBRLConfig
+    from tissuerl.training.builders import make_learner_parts
+    from tissuerl.training.experiments import explore_with_snapshots
+
+    env = tissuerl.make(name, batch_size=[5], seed=s.seed)
+    config = MBRLConfig(exploration_actions=s.budget, warmup=min(200, s.budget), seed=s.seed)
+    mpc_kw = {"num_candidates": s.candidates, "horizon": s.horizon}
+    learner, _ = explore_with_snapshots(env, config, fractions=(1.0,), mpc=mpc_kw)
+    env.close()
+    state = learner.model.state_dict()
+
+    def make(env, i):
+        model, _ = make_learner_parts(env.num_points, env.num_arms, seed=s.seed)
+        model.load_state_dict(state)
+        return mpc(model, env, s, s.seed + i), None
+
+    return run_episodes(name, s, make)
+
+
+def speed(name: str, s: CardSettings) -> dict:
+    from bench_env import time_steps
+
+    env = tissuerl.make(name, obs_source="state", seed=0)
+    step_s = float(np.median(time_steps(env, s.speed_steps)))
+    env.close()
+    period = env.task_spec.control_period
+    return {"periods_per_s": 1.0 / step_s, "x_real_time": period / step_s}
+
+
+# -- the card ---------------------------------------------------------------------------------
+def card(name: str, s: CardSettings, work: Path, picture: Path | None = None) -> dict:
+    t0 = time.perf_counter()
+    out = {"task": name, "description": task_entry(name).description}
+    if picture is not None:
+        draw_picture(name, picture)
+    for label, fn in (
+        ("initial", lambda: initial_errors(name, s)),
+        ("nonlinearity", lambda: nonlinearity(name, s)),
+        ("speed", lambda: speed(name, s)),
+        ("jacobian", lambda: jacobian(name, s)),
+        ("lfd", lambda: lfd(name, s, work / name / "demos")),
+        ("rl", lambda: rl(name, s)),
+    ):
+        t = time.perf_counter()
+        out[label] = fn()
+        out[label]["wall_s"] = time.perf_counter() - t
+        print(f"  {name}: {label} done in {out[label]['wall_s']:.0f} s", file=sys.stderr)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def draw_picture(name: str, path: Path) -> None:
+    """The task's camera at the first held-out episode's start, its target drawn on."""
+    import cv2
+
+    from tissuerl.vision import draw_overlay
+
+    env = tissuerl.make(name, obs_source="state", from_pixels=True)
+    env.set_seed(HELD_OUT_SEED)
+    td = env.reset()
+    frame = draw_overlay(
+        td["pixels"].numpy(),
+        td["tissue_px"].numpy(),
+        td["robot_px"].numpy(),
+        td["target_px"].numpy(),
+        text=name,
+    )
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+
+
+def print_card(c: dict) -> None:
+    i, n = c["initial"], c["nonlinearity"]
+    q = i["initial_error_px2_quartiles"]
+    print(f"\n== {c['task']}: {c['description']}")
+    print(f"initial error px²   median {q[1]:.0f} (quartiles {q[0]:.0f}-{q[2]:.0f})")
+    print(f"marker travel px    median {i['travel_px_median']:.1f}, p90 {i['travel_px_p90']:.1f}")
+    fq = i["floor_px2_quartiles"]
+    if fq[2] > 0:
+        print(f"target floor px²    median {fq[1]:.0f} (quartiles {fq[0]:.0f}-{fq[2]:.0f})")
+    print(f"one-step R²         linear {n['r2_linear']:.3f}, MLP {n['r2_mlp']:.3f}")
+    for label in ("jacobian", "lfd", "rl"):
+        m = c[label]
+        med = m["median_actions_of_successes"]
+        actions = "-" if med is None else f"{med:.0f}"
+        print(f"{label:<20}success {m['success']:.0%}, median actions {actions}")
+    sp = c["speed"]
+    rate, real = sp["periods_per_s"], sp["x_real_time"]
+    print(f"speed               {rate:.0f} periods/s = {real:.1f}x real time")
+
+
+def cards_table(cards: list[dict]) -> str:
+    """The cards as one markdown table (what ``--docs`` writes into ``tasks.md``)."""
+    head = (
+        "| task | initial error px² (median, quartiles) | travel px (median / p90) "
+        "| floor px² (median) | R² linear / MLP | Jacobian | LfD | RL | x real time |\n"
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+    )
+    rows = []
+    for c in cards:
+        i, n = c["initial"], c["nonlinearity"]
+        q, f = i["initial_error_px2_quartiles"], i["floor_px2_quartiles"]
+
+        def method(m: dict) -> str:
+            med = m["median_actions_of_successes"]
+            return f"{m['success']:.0%}" + ("" if med is None else f" ({med:.0f})")
+
+        rows.append(
+            f"| `{c['task']}` | {q[1]:.0f} ({q[0]:.0f}-{q[2]:.0f}) "
+            f"| {i['travel_px_median']:.0f} / {i['travel_px_p90']:.0f} "
+            f"| {f[1]:.0f} | {n['r2_linear']:.2f} / {n['r2_mlp']:.2f} "
+            f"| {method(c['jacobian'])} | {method(c['lfd'])} | {method(c['rl'])} "
+            f"| {c['speed']['x_real_time']:.0f} |"
+        )
+    return head + "\n".join(rows) + "\n"
+
+
+def write_docs(docs: Path, cards: list[dict], s: CardSettings) -> None:
+    """Replace the block between ``<!-- cards -->`` and ``<!-- /cards -->`` in ``tasks.md``."""
+    path = docs / "tasks.md"
+    text = path.read_text() if path.exists() else "<!-- cards -->\n<!-- /cards -->\n"
+    start, end = "<!-- cards -->", "<!-- /cards -->"
+    if start not in text or end not in text:
+        raise SystemExit(f"{path} has no {start} ... {end} block to fill")
+    settings = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(s).items())
+    block = (
+        f"{start}\n<!-- written by benchmarks/task_cards.py; settings: {settings} -->\n\n"
+        f"{cards_table(cards)}{end}"
+    )
+    path.write_text(text[: text.index(start)] + block + text[text.index(end) + len(end) :])
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("tasks", nargs="*", help="task names (default: every registered task)")
+    p.add_argument("--quick", action="store_true", help="a cheap smoke version (CI)")
+    p.add_argument("--out", type=Path, default=Path("runs/task_cards"))
+    p.add_argument("--docs", type=Path, default=None, help="write pictures under DOCS/images/tasks")
+    for f in dataclasses.fields(CardSettings):
+        p.add_argument(f"--{f.name.replace('_', '-')}", type=int, default=None)
+    args = p.parse_args(argv)
+    s = QUICK if args.quick else CardSettings()
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(CardSettings)}
+    s = dataclasses.replace(s, **{k: v for k, v in given.items() if v is not None})
+    names = args.tasks or tissuerl.list_tasks()
+    unknown = sorted(set(names) - set(tissuerl.list_tasks()))
+    if unknown:
+        p.error(f"unknown tasks {unknown}; choose from {tissuerl.list_tasks()}")
+    torch.set_num_threads(1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    cards = []
+    with tempfile.TemporaryDirectory() as work:
+        for name in names:
+            picture = None if args.docs is None else args.docs / "images" / "tasks" / f"{name}.png"
+            cards.append(card(name, s, Path(work), picture))
+            print_card(cards[-1])
+            result = {"settings": dataclasses.asdict(s), "cards": cards}
+            (args.out / "task_cards.json").write_text(json.dumps(result, indent=1))
+    print("\n" + cards_table(cards))
+    if args.docs is not None:
+        write_docs(args.docs, cards, s)
+    return cards
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,123 @@
+"""The built-in task suite: every task obeys the contract, stays physical, and is what it says.
+
+The difficulty of each task is measured by ``benchmarks/task_cards.py`` (a cheap run of it is
+in ``tests/examples``); here each task is checked for what must hold whatever the numbers:
+the shared battery, no inverted or exploded tissue over 1,000 random 10 px actions, and the
+mechanism that makes it the task it claims to be.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+import tissuerl
+from tissuerl.envs import TissueConfig, TissueEnv, task_entry
+from tissuerl.envs.floor import settle_many, target_floor
+from tissuerl.envs.suite import PAPER
+
+BUILTIN = tissuerl.list_tasks()
+
+
+def _random_policy(seed: int, bound: float = 10.0):
+    gen = torch.Generator().manual_seed(seed)
+
+    def policy(td):
+        td["action"] = (torch.rand(td["robot_px"].shape, generator=gen) * 2 - 1) * bound
+        return td
+
+    return policy
+
+
+def test_the_paper_task_is_exactly_todays() -> None:
+    """Keep "paper" exactly as it is: its configuration is the defaults, field for field."""
+    entry = task_entry("paper")
+    assert entry.config == TissueConfig() == PAPER
+    assert entry.env is TissueEnv and dict(entry.env_kwargs) == {}
+    assert entry.demo_task is None
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_every_task_passes_the_battery(name: str) -> None:
+    env, twin = tissuerl.make(name, seed=3), tissuerl.make(name, seed=3)
+    try:
+        check_env_specs(env)
+        a = env.rollout(3, _random_policy(0))
+        b = twin.rollout(3, _random_policy(0))
+        assert torch.equal(a["next", "tissue_px"], b["next", "tissue_px"]), "same seed, same run"
+        assert (a["next", "tissue_px"] - a["tissue_px"]).abs().amax() > 0.1
+        env.set_seed(4)
+        assert not torch.equal(a["target_px"][0], env.reset()["target_px"]), "targets randomised"
+    finally:
+        env.close()
+        twin.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", BUILTIN)
+def test_no_task_inverts_or_explodes_over_1000_random_actions(name: str) -> None:
+    """1,000 uniformly random actions up to 10 px (most of them push the wrists against their
+    workspace walls) on two tissues: the env raises TissueSimulationError on a folded element
+    or diverged physics, and the markers must stay in the image."""
+    env = tissuerl.make(name, seed=21, batch_size=[2], obs_source="state", max_steps=1000)
+    td = env.rollout(1000, _random_policy(21), break_when_any_done=False)
+    tissue = td["next", "tissue_px"]
+    spec = env.task_spec
+    assert torch.isfinite(tissue).all()
+    assert (tissue[..., 0] > 0).all() and (tissue[..., 0] < spec.image_width - 1).all()
+    assert (tissue[..., 1] > 0).all() and (tissue[..., 1] < spec.image_height - 1).all()
+    assert min(t.sim.min_area_ratio() for t in env.tasks) > 0
+    env.close()
+
+
+# -- unreachable targets and their floors --------------------------------------------------------
+def test_settle_many_is_the_serial_settle() -> None:
+    env = TissueEnv(seed=0)
+    task = env.tasks[0]
+    ws = task.workspace_px
+    wrists = np.random.default_rng(0).uniform(ws[:, 0], ws[:, 1], size=(3, *ws[:, 0].shape))
+    import mujoco.rollout
+
+    with mujoco.rollout.Rollout(nthread=2) as pool:
+        batched = settle_many(task, wrists, pool)
+    serial = np.stack([task.settled_tissue(w) for w in wrists])
+    np.testing.assert_allclose(batched, serial, atol=1e-9)
+
+
+def test_floor_of_a_reachable_target_is_zero_and_per_point_targets_have_one() -> None:
+    """The optimiser finds the placement behind a settled target (floor ~0), and targets drawn
+    per point are mostly not reachable together (floor well above 0)."""
+    env = TissueEnv(seed=0)
+    task = env.tasks[0]
+    reachable = env.sample_target(5, draw="settled").double().numpy()
+    assert target_floor(task, reachable).floor_px2 < 1.0
+    floors = [
+        target_floor(task, env.sample_target(s, draw="per_point").double().numpy()).floor_px2
+        for s in (6, 7, 8)
+    ]
+    assert min(floors) > 20.0, floors
+
+
+def test_unreachable_task_judges_success_against_the_floor() -> None:
+    """At the floor's placement the error is the floor (far above 50 px²), yet the episode
+    succeeds; a target of the paper's kind on the paper task would not."""
+    env = tissuerl.make("unreachable", seed=0)
+    td = env.reset()
+    floor = float(env.target_floor_px2)
+    assert floor > 50.0
+    assert float(env.episode_success_px2) == pytest.approx(floor + 50.0)
+    best = target_floor(env.tasks[0], td["target_px"].double().numpy())
+    # walk the wrists to the floor's placement in 10 px moves, then let the tissue settle
+    for _ in range(30):
+        move = torch.as_tensor(best.wrist_px - env.tasks[0].sim.wrist_px(), dtype=torch.float32)
+        td["action"] = move.clamp(-10, 10)
+        td = env.step(td)["next"]
+        if bool(td["terminated"]):
+            break
+    assert bool(td["terminated"]) and float(td["error_px2"]) > 50.0
+    paper = tissuerl.make("paper", seed=0)
+    out = paper.reset(TensorDict({"target_px": td["target_px"]}, []))
+    assert float(paper.episode_success_px2) == 50.0 and float(out["error_px2"]) > 50.0
