@@ -18,11 +18,11 @@ model). Four tissue nodes carry flat green marker discs, the grippers carry blue
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Sequence
+import math
 
-import numpy as np
 from dm_control import mjcf
+
+from tissuerl.envs.scene_config import SceneConfig, is_boundary, lattice_triangles, node_name
 
 __all__ = ["SceneConfig", "build_scene", "node_name", "lattice_triangles"]
 
@@ -30,117 +30,7 @@ GREEN = (0.0, 1.0, 0.0, 1.0)
 BLUE = (0.0, 0.0, 1.0, 1.0)
 TISSUE_RGBA = (0.86, 0.55, 0.55, 1.0)
 GRIPPER_RGBA = (0.55, 0.55, 0.58, 1.0)
-
-
-@dataclasses.dataclass(frozen=True)
-class SceneConfig:
-    """Physical and visual parameters of the tissue scene.
-
-    Args:
-        nodes: lattice nodes along x and y, boundary included.
-        size_m: sheet width and height in metres.
-        mass_kg: total tissue mass, spread evenly over the nodes.
-        stiffness: spring stiffness of every lattice spring (structural and shear), N/m.
-        damping: viscous damping of each node against the world, N s/m.
-        grip_stiffness: stiffness of the gripper-to-node attraction, N/m.
-        grasp_uv: grasp points as fractions of the sheet, (0, 0) top-left, one per arm.
-        grasp_patch: the jaws hold the (2 g + 1)^2 nodes around each grasp node.
-        tissue_uv: tissue points (the markers) as fractions of the sheet.
-        timestep: physics time step, seconds.
-        marker_radius_m: radius of the tissue marker discs.
-        wrist_radius_m: radius of the wrist marker discs.
-        wrist_height_m: height of the wrist disc above the sheet (the gripper's top).
-        camera_height_m: height of the top-down camera above the sheet.
-        image_width: rendered image width in pixels.
-        image_height: rendered image height in pixels.
-        fovy_deg: vertical field of view of the camera, degrees.
-    """
-
-    nodes: tuple[int, int] = (13, 13)
-    size_m: tuple[float, float] = (0.16, 0.12)
-    mass_kg: float = 0.35
-    stiffness: float = 10.0
-    damping: float = 0.1
-    grip_stiffness: float = 100.0
-    # The paper task's scene: held at two interior patches, with the four markers placed so
-    # that they move by tens of pixels while the wrists stay in their squares.
-    grasp_uv: tuple[tuple[float, float], ...] = ((4 / 12, 7 / 12), (8 / 12, 7 / 12))
-    tissue_uv: tuple[tuple[float, float], ...] = (
-        (3 / 12, 4 / 12),
-        (9 / 12, 4 / 12),
-        (6 / 12, 5 / 12),
-        (6 / 12, 10 / 12),
-    )
-    grasp_patch: int = 1
-    timestep: float = 0.005
-    marker_radius_m: float = 0.0018
-    wrist_radius_m: float = 0.0022
-    wrist_height_m: float = 0.01
-    camera_height_m: float = 0.3
-    image_width: int = 644
-    image_height: int = 482
-    fovy_deg: float = 26.0
-
-    def __post_init__(self) -> None:
-        nx, ny = self.nodes
-        if nx < 3 or ny < 3:
-            raise ValueError(f"SceneConfig.nodes must be at least (3, 3), got {self.nodes}")
-        for name in ("mass_kg", "stiffness", "grip_stiffness", "timestep"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"SceneConfig.{name} must be positive, got {getattr(self, name)}")
-        if self.damping < 0:
-            raise ValueError(f"SceneConfig.damping must be >= 0, got {self.damping}")
-        for label, points in (("grasp_uv", self.grasp_uv), ("tissue_uv", self.tissue_uv)):
-            if len(points) == 0:
-                raise ValueError(f"SceneConfig.{label} needs at least one point")
-            for u, v in points:
-                if not (0.0 < u < 1.0 and 0.0 < v < 1.0):
-                    raise ValueError(
-                        f"SceneConfig.{label} point {(u, v)} must lie strictly inside the sheet "
-                        "(fractions in (0, 1)), away from the fixed boundary"
-                    )
-
-    def node_index(self, uv: tuple[float, float]) -> tuple[int, int]:
-        """The (column, row) of the lattice node nearest a sheet fraction, row 0 at the top."""
-        nx, ny = self.nodes
-        col = int(round(uv[0] * (nx - 1)))
-        row = int(round(uv[1] * (ny - 1)))
-        return min(max(col, 1), nx - 2), min(max(row, 1), ny - 2)
-
-    def node_rest_xy(self, col: int, row: int) -> tuple[float, float]:
-        """World position (metres) of node (col, row) at rest; row 0 is the top edge (+y)."""
-        nx, ny = self.nodes
-        w, h = self.size_m
-        return -w / 2 + w * col / (nx - 1), h / 2 - h * row / (ny - 1)
-
-
-def node_name(col: int, row: int) -> str:
-    """Name of the body (and site) of lattice node (col, row)."""
-    return f"n{col}_{row}"
-
-
-def lattice_triangles(nodes: Sequence[int]) -> np.ndarray:
-    """Triangles (as node flat indices, row-major, counter-clockwise in the world) of the lattice.
-
-    Each lattice cell contributes the four triangles of its two diagonal splits, so a fold along
-    either diagonal shows up as a negative signed area.
-    """
-    nx, ny = nodes
-    tris = []
-    for row in range(ny - 1):
-        for col in range(nx - 1):
-            a = row * nx + col  # top-left
-            b = a + 1  # top-right
-            c = a + nx  # bottom-left
-            d = c + 1  # bottom-right
-            # World y points up and row grows downwards, so (c, d, b) is counter-clockwise.
-            tris += [(c, d, b), (c, b, a), (c, d, a), (d, b, a)]
-    return np.asarray(tris, dtype=np.int64)
-
-
-def _is_boundary(col: int, row: int, nodes: tuple[int, int]) -> bool:
-    nx, ny = nodes
-    return col in (0, nx - 1) or row in (0, ny - 1)
+SHAFT_RGBA = (0.4, 0.4, 0.43, 1.0)  # stainless steel in shade: grey, far from green and blue
 
 
 def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
@@ -192,13 +82,26 @@ def _add_options_and_camera(root: mjcf.RootElement, cfg: SceneConfig) -> None:
         contype=0,
         conaffinity=0,
     )
+    x, y = cfg.camera_xy_m
     world.add(
         "camera",
         name="top",
-        pos=(0, 0, cfg.camera_height_m),
+        pos=(x, y, cfg.camera_height_m),
         fovy=cfg.fovy_deg,
-        xyaxes=(1, 0, 0, 0, 1, 0),
+        xyaxes=_camera_axes(cfg.camera_yaw_deg),
     )
+
+
+def _camera_axes(yaw_deg: float) -> tuple[float, ...]:
+    """The camera's image x and y axes in the world, turned by ``yaw_deg`` about the vertical.
+
+    MuJoCo cameras look along their own -z, so yaw about the world z is a rotation about the
+    optical axis. Zero yaw gives exactly the axes of the unrotated camera.
+    """
+    if yaw_deg == 0.0:
+        return (1, 0, 0, 0, 1, 0)
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    return (c, s, 0, -s, c, 0)
 
 
 def _add_nodes(root: mjcf.RootElement, cfg: SceneConfig) -> dict[tuple[int, int], int]:
@@ -209,18 +112,22 @@ def _add_nodes(root: mjcf.RootElement, cfg: SceneConfig) -> dict[tuple[int, int]
     node_radius = 0.18 * min(cfg.size_m[0] / (nx - 1), cfg.size_m[1] / (ny - 1))
     marker_z = node_radius + 0.0005
     marker_nodes = {cfg.node_index(uv): i for i, uv in enumerate(cfg.tissue_uv)}
+    friction = _friction_attributes(cfg)
     for row in range(ny):
         for col in range(nx):
             x, y = cfg.node_rest_xy(col, row)
             name = node_name(col, row)
             body = world.add("body", name=name, pos=(x, y, 0))
-            if not _is_boundary(col, row, cfg.nodes):
-                body.add(
-                    "joint", name=f"{name}_x", type="slide", axis=(1, 0, 0), damping=cfg.damping
-                )
-                body.add(
-                    "joint", name=f"{name}_y", type="slide", axis=(0, 1, 0), damping=cfg.damping
-                )
+            if not is_boundary(col, row, cfg.nodes):
+                for axis_name, axis in (("x", (1, 0, 0)), ("y", (0, 1, 0))):
+                    body.add(
+                        "joint",
+                        name=f"{name}_{axis_name}",
+                        type="slide",
+                        axis=axis,
+                        damping=cfg.damping,
+                        **friction,
+                    )
             # Every element gets a name: dm_control numbers unnamed ones by searching the whole
             # tree, which makes XML generation quadratic in the lattice size.
             body.add(
@@ -262,21 +169,60 @@ def _add_nodes(root: mjcf.RootElement, cfg: SceneConfig) -> dict[tuple[int, int]
     return marker_nodes
 
 
+def _friction_attributes(cfg: SceneConfig) -> dict[str, object]:
+    """Joint attributes for dry friction of a node against the surface below (none for 0 N)."""
+    if cfg.friction_n == 0.0:
+        return {}
+    # MuJoCo's friction loss is a soft constraint: under a steady load below the breakaway
+    # force a joint still creeps, at a speed proportional to (1 - d) / (d b) (impedance d,
+    # damping b). With MuJoCo's default solref/solimp a 1 px wrist move shifted the markers
+    # 97 % as far as without friction; with the largest impedance MuJoCo accepts (0.9999) and
+    # the shortest time constant its refsafe allows (two steps), they moved by < 0.001 px and
+    # crept by about 0.001 px in 5 s: real stick-slip.
+    return dict(
+        frictionloss=cfg.friction_n,
+        solreffriction=(2 * cfg.timestep, 1),
+        solimpfriction=(0.9999, 0.9999, 0.001),
+    )
+
+
 def _add_springs(root: mjcf.RootElement, cfg: SceneConfig) -> None:
-    """Structural and shear springs between neighbouring nodes (not between fixed ones)."""
+    """Structural and shear springs between neighbouring nodes (not between fixed ones), then
+    the slack strain-stiffening tier springs of ``cfg.stiffening`` alongside them."""
     nx, ny = cfg.nodes
     spring = dict(stiffness=cfg.stiffness, width=0.0006, rgba=TISSUE_RGBA)
+    pairs = []
     for row in range(ny):
         for col in range(nx):
             neighbours = [(col + 1, row), (col, row + 1), (col + 1, row + 1), (col - 1, row + 1)]
             for c2, r2 in neighbours:
                 if not (0 <= c2 < nx and 0 <= r2 < ny):
                     continue
-                if _is_boundary(col, row, cfg.nodes) and _is_boundary(c2, r2, cfg.nodes):
+                if is_boundary(col, row, cfg.nodes) and is_boundary(c2, r2, cfg.nodes):
                     continue  # both ends fixed: the spring would do nothing
                 tendon = root.tendon.add("spatial", name=f"s{col}_{row}_{c2}_{r2}", **spring)
                 tendon.add("site", site=node_name(col, row))
                 tendon.add("site", site=node_name(c2, r2))
+                pairs.append(((col, row), (c2, r2)))
+    # A two-value springlength is MuJoCo's dead-band spring: no force while the length lies
+    # within [low, high], a linear spring towards the nearer end outside it. Group 3 is hidden
+    # by MuJoCo's default visual options: each tier lies exactly over its lattice spring.
+    for k, (strain, factor) in enumerate(cfg.stiffening):
+        for (col, row), (c2, r2) in pairs:
+            x1, y1 = cfg.node_rest_xy(col, row)
+            x2, y2 = cfg.node_rest_xy(c2, r2)
+            rest = math.hypot(x2 - x1, y2 - y1)
+            tendon = root.tendon.add(
+                "spatial",
+                name=f"s{col}_{row}_{c2}_{r2}_t{k}",
+                stiffness=factor * cfg.stiffness,
+                springlength=(rest * (1 - strain), rest * (1 + strain)),
+                group=3,
+                width=0.0006,
+                rgba=TISSUE_RGBA,
+            )
+            tendon.add("site", site=node_name(col, row))
+            tendon.add("site", site=node_name(c2, r2))
 
 
 def _add_grippers(
@@ -317,6 +263,9 @@ def _add_grippers(
             size=(0.001,),
             rgba=(0, 0, 0, 0),
         )
+        if cfg.instrument_shafts:
+            # Arms on the left half of the sheet enter from the left, the others from the right.
+            grip.add("geom", **_shaft_geom(cfg, i, side=-1.0 if x <= 0 else 1.0))
         # The jaws hold a small patch of nodes, not one node: a force on a single node of a
         # spring lattice pushes it between its neighbours (an inverted element) long before the
         # sheet around it moves.
@@ -326,7 +275,7 @@ def _add_grippers(
             for dc in range(-cfg.grasp_patch, cfg.grasp_patch + 1)
         ]
         for c2, r2 in patch:
-            if _is_boundary(c2, r2, cfg.nodes):
+            if is_boundary(c2, r2, cfg.nodes):
                 raise ValueError(f"grasp point {cfg.grasp_uv[i]} is too close to the boundary")
             x2, y2 = cfg.node_rest_xy(c2, r2)
             site = grip.add(
@@ -346,3 +295,25 @@ def _add_grippers(
             )
             tendon.add("site", site=site.name)
             tendon.add("site", site=node_name(c2, r2))
+
+
+def _shaft_geom(cfg: SceneConfig, arm: int, side: float) -> dict[str, object]:
+    """Attributes of arm ``arm``'s instrument shaft: a capsule rising from the wrist towards
+    world ``side * x`` (visual only: no contacts, no mass)."""
+    a = math.radians(cfg.shaft_elevation_deg)
+    r, length = cfg.shaft_radius_m, cfg.shaft_length_m
+    # The axis starts inside the gripper, low enough that the shaft's top surface stays 0.5 mm
+    # under the wrist disc over the disc's whole radius: the blue disc stays the topmost thing
+    # at the wrist and the tracker sees all of it, while the shaft hides the tissue beyond.
+    z0 = cfg.wrist_height_m - r / math.cos(a) - cfg.wrist_radius_m * math.tan(a) - 0.0005
+    end = (side * length * math.cos(a), 0.0, z0 + length * math.sin(a))
+    return dict(
+        name=f"instrument{arm}",
+        type="capsule",
+        fromto=(0.0, 0.0, z0, *end),
+        size=(r,),
+        rgba=SHAFT_RGBA,
+        contype=0,
+        conaffinity=0,
+        mass=0,
+    )
