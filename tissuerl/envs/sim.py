@@ -26,6 +26,13 @@ _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _MOCAP = mujoco.mjtState.mjSTATE_MOCAP_POS
 
 
+def _tier_factor(tendon_name: str, scene: SceneConfig) -> float:
+    """A lattice spring's share of the lattice stiffness: 1, or its stiffening tier's factor
+    for a tier spring (named ``s..._t<k>`` by the scene builder)."""
+    _, sep, tier = tendon_name.rpartition("_t")
+    return scene.stiffening[int(tier)][1] if sep and tier.isdigit() else 1.0
+
+
 class TissueSimulationError(RuntimeError):
     """The tissue simulation became invalid (an element folded over, or the physics diverged)."""
 
@@ -70,10 +77,20 @@ class TissueSim:
         self._grip_tendons = np.array(
             [m.tendon(i).name.startswith("grip") for i in range(m.ntendon)]
         )
+        # Lattice springs and their strain-stiffening tiers, with each one's share of the
+        # lattice stiffness (1 for a lattice spring, the tier's factor for a tier spring).
+        self._springs = np.flatnonzero(~self._grip_tendons)
+        self._spring_factor = np.array(
+            [_tier_factor(m.tendon(i).name, scene) for i in self._springs]
+        )
+        self._spring_scale = np.ones(len(self._springs))
+        self._stiffness = scene.stiffness
         self._boundary = np.array(
             [r in (0, ny - 1) or c in (0, nx - 1) for r in range(ny) for c in range(nx)]
         )
         mujoco.mj_forward(m, self.data)
+        ends = [m.wrap_objid[m.tendon_adr[i] + np.arange(2)] for i in self._springs]
+        self._spring_mid_xy = np.array([self.data.site_xpos[e, :2].mean(axis=0) for e in ends])
         self.camera = PinholeCamera.from_model(
             m, self.data, "top", scene.image_width, scene.image_height
         )
@@ -103,11 +120,41 @@ class TissueSim:
         self.set_state(self._rest_state)
 
     def set_params(self, stiffness: float | None = None, damping: float | None = None) -> None:
-        """Change the lattice spring stiffness (N/m) or the node damping (N s/m) in place."""
+        """Change the lattice spring stiffness (N/m) or the node damping (N s/m) in place.
+
+        The strain-stiffening tier springs follow the lattice stiffness (each keeps its factor),
+        as does a local scale from :meth:`set_stiffness_scale`; the grip springs are untouched.
+        """
         if stiffness is not None:
-            self.model.tendon_stiffness[~self._grip_tendons] = stiffness
+            self._stiffness = stiffness
+            self._write_stiffness()
         if damping is not None:
             self.model.dof_damping[:] = damping
+
+    def set_stiffness_scale(self, scale: np.ndarray | None) -> None:
+        """Scale each lattice spring's stiffness locally (e.g. a stiff inclusion), in place.
+
+        Args:
+            scale: per spring of :meth:`spring_midpoints_xy` (tiers included), a dimensionless
+                factor on top of the lattice stiffness; None restores 1 everywhere.
+        """
+        n = len(self._springs)
+        self._spring_scale = np.ones(n) if scale is None else np.broadcast_to(scale, (n,)).copy()
+        self._write_stiffness()
+
+    def _write_stiffness(self) -> None:
+        stiffness = self._stiffness * self._spring_factor * self._spring_scale
+        self.model.tendon_stiffness[self._springs] = stiffness
+
+    @property
+    def spring_tendons(self) -> np.ndarray:
+        """Model tendon ids of the lattice springs and their tiers (not the grip springs)."""
+        return self._springs.copy()
+
+    def spring_midpoints_xy(self) -> np.ndarray:
+        """World (x, y) of each lattice spring's midpoint at rest, metres, ``[S, 2]``, in the
+        order of :attr:`spring_tendons`."""
+        return self._spring_mid_xy.copy()
 
     # -- named quantities ------------------------------------------------------------------
     def tissue_xyz(self) -> np.ndarray:

@@ -40,6 +40,13 @@ class TissueConfig:
             tissue starts at rest with the wrists at their grasp points).
         min_area_ratio: an element whose signed area falls below this fraction of its rest area
             counts as inverted and ends the episode with :class:`TissueSimulationError`.
+        inclusion_radius_frac: radius of a stiff inclusion (e.g. a tumour), as a fraction of
+            the sheet width; per episode its centre is drawn uniformly over the interior and
+            every lattice spring whose rest midpoint lies within the radius is stiffened
+            (0: no inclusion).
+        inclusion_stiffness_factor: stiffness of the inclusion's springs relative to the
+            surrounding tissue, dimensionless. Above about 5 the default 5 ms step may be too
+            coarse for the stiff springs (``SceneConfig.timestep``).
     """
 
     scene: SceneConfig = SceneConfig()
@@ -54,6 +61,14 @@ class TissueConfig:
     grasp_jitter_nodes: int = 0
     init_wrist_px: float = 0.0
     min_area_ratio: float = 0.0
+    # Tumours are several times stiffer than the tissue around them: elastography measures
+    # ratios of about 3-10 (e.g. infiltrating ductal carcinoma against glandular breast tissue,
+    # Krouskop et al., Ultrasonic Imaging 20, 1998, at 5-20 % precompression; liver tumours
+    # against the parenchyma in shear-wave elastography, a few times). A 1 cm lesion in this
+    # 16 cm sheet is a radius fraction of about 0.03, under one lattice cell; 0.1 (radius
+    # 1.6 cm) stiffens the springs of a few cells.
+    inclusion_radius_frac: float = 0.0
+    inclusion_stiffness_factor: float = 1.0
 
     def __post_init__(self) -> None:
         TaskSpec.of(self)  # the contract's own checks: counts, bound, period, thresholds
@@ -67,6 +82,10 @@ class TissueConfig:
             rng = getattr(self, name)
             if rng is not None and not (0 <= rng[0] <= rng[1]):
                 raise ValueError(f"TissueConfig.{name} must be (low, high) with 0 <= low <= high")
+        if not (self.inclusion_radius_frac >= 0 and self.inclusion_stiffness_factor > 0):
+            raise ValueError(
+                "TissueConfig needs inclusion_radius_frac >= 0 and inclusion_stiffness_factor > 0"
+            )
 
     @property
     def num_points(self) -> int:
@@ -118,6 +137,8 @@ class TissueTask:
         self.rest_wrist_px = self.sim.wrist_px()
         self.rest_tissue_px = self.sim.tissue_px()
         self.nsub = self.sim.substeps(config.control_period)
+        # Centre of this episode's stiff inclusion as sheet fractions (u, v), None without one.
+        self.inclusion_uv: tuple[float, float] | None = None
 
     @property
     def workspace_px(self) -> np.ndarray:
@@ -172,12 +193,29 @@ class TissueTask:
         if cfg.damping_range is not None:
             damping = random_state.uniform(*cfg.damping_range)
         self.sim.set_params(stiffness=stiffness, damping=damping)
+        # Drawn after the stiffness and damping, and only with an inclusion, so that a
+        # configuration without one consumes exactly the random numbers it always did.
+        if cfg.inclusion_radius_frac > 0:
+            self._place_inclusion(random_state)
         self.sim.reset()
         if cfg.init_wrist_px > 0:
             offset = random_state.uniform(
                 -cfg.init_wrist_px, cfg.init_wrist_px, size=self.rest_wrist_px.shape
             )
             self.settle_at(self.rest_wrist_px + offset)
+
+    def _place_inclusion(self, random_state: np.random.Generator) -> None:
+        """Stiffen the springs within the inclusion around a random centre (in place)."""
+        cfg, scene = self.config, self._scene
+        nx, ny = scene.nodes
+        # Uniform over the interior: the span of the free (non-boundary) nodes.
+        u = random_state.uniform(1 / (nx - 1), 1 - 1 / (nx - 1))
+        v = random_state.uniform(1 / (ny - 1), 1 - 1 / (ny - 1))
+        centre = np.asarray(scene.uv_to_xy((u, v)))
+        radius = cfg.inclusion_radius_frac * scene.size_m[0]
+        inside = np.linalg.norm(self.sim.spring_midpoints_xy() - centre, axis=1) <= radius
+        self.sim.set_stiffness_scale(np.where(inside, cfg.inclusion_stiffness_factor, 1.0))
+        self.inclusion_uv = (float(u), float(v))
 
     def _rebuild_with_jittered_grasp(self, random_state: np.random.Generator) -> None:
         base = self.config.scene
