@@ -44,8 +44,9 @@ class SceneConfig:
             ``factor * stiffness`` that is slack for lengths within ``L (1 +- strain)`` and
             linear beyond, in tension and in compression. ``()``: linear springs. Each strain
             must lie in (0, 1). The springs are integrated explicitly, so keep
-            ``1 + sum(factors)`` below about 5 at the default 5 ms step (a node's spring
-            frequency times the step must stay below 2), or lower ``timestep``.
+            ``1 + sum(factors)`` (times any inclusion factor) at about 5 or below at the
+            default 5 ms step (a node's spring frequency times the step must stay below 2),
+            or lower ``timestep``.
         friction_n: dry (Coulomb) friction force of each interior node against the surface the
             sheet rests on, N, applied per slide axis; 0 disables it.
         camera_yaw_deg: rotation of the top camera about its optical axis, degrees,

@@ -45,8 +45,9 @@ class TissueConfig:
             every lattice spring whose rest midpoint lies within the radius is stiffened
             (0: no inclusion).
         inclusion_stiffness_factor: stiffness of the inclusion's springs relative to the
-            surrounding tissue, dimensionless. Above about 5 the default 5 ms step may be too
-            coarse for the stiff springs (``SceneConfig.timestep``).
+            surrounding tissue, dimensionless. The springs are integrated explicitly: at the
+            default 5 ms step, 5 ran stably (5 seeds x 40 random steps) while 6 and above
+            diverged; 10 needs ``SceneConfig.timestep=0.0025`` (twice the cost per period).
     """
 
     scene: SceneConfig = SceneConfig()
