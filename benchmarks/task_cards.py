@@ -19,7 +19,8 @@ uses:
   time.
 
 Each method meets each episode with the same seed, so tissue parameters, start and target
-are the same for all three. Run:
+are the same for all three; episodes that start solved are skipped (they would count as a
+success of every method). Run:
 
     python benchmarks/task_cards.py                  # every task, the paper's settings
     python benchmarks/task_cards.py large soft       # a subset
@@ -171,14 +172,28 @@ def nonlinearity(name: str, s: CardSettings) -> dict:
 
 
 # -- success of the three methods -------------------------------------------------------------
-def run_episodes(name: str, s: CardSettings, make_controller) -> dict:
+def episode_seeds(name: str, s: CardSettings) -> list[int]:
+    """The first ``s.targets`` held-out episodes that do not start solved (below the success
+    threshold before any action, which would count as a success of every method)."""
+    seeds, env = [], tissuerl.make(name, obs_source="state")
+    for seed in held_out(10 * s.targets + 50, offset=500):
+        env.set_seed(seed)
+        if float(env.reset()["error_px2"]) >= float(env.episode_success_px2):
+            seeds.append(seed)
+        if len(seeds) == s.targets:
+            break
+    env.close()
+    return seeds
+
+
+def run_episodes(name: str, s: CardSettings, make_controller, seeds: list[int]) -> dict:
     """Each held-out episode with a fresh controller; ``make_controller(env, i)`` returns
     ``(planner, learner or None)``."""
     from tissuerl.training import control
 
     env = tissuerl.make(name)
     actions, finals, floors = [], [], []
-    for i, seed in enumerate(held_out(s.targets, offset=500)):
+    for i, seed in enumerate(seeds):
         planner, learner = make_controller(env, i)
         env.set_seed(seed)
         r = control(env, planner, max_actions=s.actions, learner=learner)
@@ -205,7 +220,7 @@ def mpc(model, env, s: CardSettings, seed: int):
     )  # fmt: skip
 
 
-def jacobian(name: str, s: CardSettings) -> dict:
+def jacobian(name: str, s: CardSettings, seeds: list[int]) -> dict:
     from tissuerl.planners import PlannerSettings, make_planner
 
     def make(env, i):
@@ -215,10 +230,10 @@ def jacobian(name: str, s: CardSettings) -> dict:
             "jacobian", None, workspace_px=env.workspace_px, settings=settings
         ), None
 
-    return run_episodes(name, s, make)
+    return run_episodes(name, s, make, seeds)
 
 
-def lfd(name: str, s: CardSettings, demo_dir: Path) -> dict:
+def lfd(name: str, s: CardSettings, seeds: list[int], demo_dir: Path) -> dict:
     from tissuerl.data import make_buffer
     from tissuerl.demos import load_demonstrations, record_scripted_demos
     from tissuerl.training import LfDConfig
@@ -239,13 +254,13 @@ def lfd(name: str, s: CardSettings, demo_dir: Path) -> dict:
         learner = copy.deepcopy(pretrained)
         return mpc(learner.model, env, s, s.seed + i), learner
 
-    out = run_episodes(name, s, make)
+    out = run_episodes(name, s, make, seeds)
     out["demo_transitions"] = len(buffer)
     out["demo_summary"] = str(summary)
     return out
 
 
-def rl(name: str, s: CardSettings) -> dict:
+def rl(name: str, s: CardSettings, seeds: list[int]) -> dict:
     from tissuerl.training import MBRLConfig
     from tissuerl.training.builders import make_learner_parts
     from tissuerl.training.experiments import explore_with_snapshots
@@ -262,7 +277,7 @@ def rl(name: str, s: CardSettings) -> dict:
         model.load_state_dict(state)
         return mpc(model, env, s, s.seed + i), None
 
-    return run_episodes(name, s, make)
+    return run_episodes(name, s, make, seeds)
 
 
 def speed(name: str, s: CardSettings) -> dict:
@@ -281,13 +296,15 @@ def card(name: str, s: CardSettings, work: Path, picture: Path | None = None) ->
     out = {"task": name, "description": task_entry(name).description}
     if picture is not None:
         draw_picture(name, picture)
+    seeds = episode_seeds(name, s)
+    out["episode_seeds"] = seeds
     for label, fn in (
         ("initial", lambda: initial_errors(name, s)),
         ("nonlinearity", lambda: nonlinearity(name, s)),
         ("speed", lambda: speed(name, s)),
-        ("jacobian", lambda: jacobian(name, s)),
-        ("lfd", lambda: lfd(name, s, work / name / "demos")),
-        ("rl", lambda: rl(name, s)),
+        ("jacobian", lambda: jacobian(name, s, seeds)),
+        ("lfd", lambda: lfd(name, s, seeds, work / name / "demos")),
+        ("rl", lambda: rl(name, s, seeds)),
     ):
         t = time.perf_counter()
         out[label] = fn()
@@ -379,12 +396,37 @@ def write_docs(docs: Path, cards: list[dict], s: CardSettings) -> None:
     path.write_text(text[: text.index(start)] + block + text[text.index(end) + len(end) :])
 
 
+def from_runs(sources: list[Path], names: list[str] | None, docs: Path | None) -> list[dict]:
+    """The cards of earlier runs (e.g. two halves of the suite run side by side), in task
+    order; all runs must share their settings."""
+    runs = [json.loads(Path(src).read_text()) for src in sources]
+    settings = {json.dumps(r["settings"], sort_keys=True) for r in runs}
+    if len(settings) != 1:
+        raise SystemExit(f"the runs in {sources} used different settings: {settings}")
+    by_task = {c["task"]: c for r in runs for c in r["cards"]}
+    order = names or sorted(by_task, key=lambda n: (n != "paper", n))
+    cards = [by_task[n] for n in order]
+    for c in cards:
+        print_card(c)
+    print("\n" + cards_table(cards))
+    if docs is not None:
+        write_docs(docs, cards, CardSettings(**runs[0]["settings"]))
+    return cards
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("tasks", nargs="*", help="task names (default: every registered task)")
     p.add_argument("--quick", action="store_true", help="a cheap smoke version (CI)")
     p.add_argument("--out", type=Path, default=Path("runs/task_cards"))
-    p.add_argument("--docs", type=Path, default=None, help="write pictures under DOCS/images/tasks")
+    p.add_argument(
+        "--docs", type=Path, default=None,
+        help="write the cards into DOCS/tasks.md and the pictures under DOCS/images/tasks",
+    )  # fmt: skip
+    p.add_argument(
+        "--from", dest="sources", type=Path, nargs="+", default=None,
+        help="print (and --docs) the cards of earlier runs' task_cards.json instead of measuring",
+    )  # fmt: skip
     for f in dataclasses.fields(CardSettings):
         p.add_argument(f"--{f.name.replace('_', '-')}", type=int, default=None)
     args = p.parse_args(argv)
@@ -395,6 +437,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     unknown = sorted(set(names) - set(tissuerl.list_tasks()))
     if unknown:
         p.error(f"unknown tasks {unknown}; choose from {tissuerl.list_tasks()}")
+    if args.sources is not None:
+        return from_runs(args.sources, names if args.tasks else None, args.docs)
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
     cards = []

@@ -150,3 +150,19 @@ def test_explicit_target_sets_are_recorded_in_the_sidecars(tmp_path, task):
     assert meta.num_frames == 4 and meta.source == "scripted-sim"
     assert meta.extra["seed"] == 5 and meta.extra["demonstrator"]["max_steps"] == 3
     assert set(meta.layout) == {"tissue", "robot"}
+
+
+@pytest.mark.slow
+def test_record_takes_a_task_and_its_demonstration_camera(tmp_path):
+    """``--task large`` records the close-up camera's view; ``--task camera`` records with
+    the paper's camera (its default demonstrations come from another pose than its own)."""
+    layouts = {}
+    for task in ("paper", "large", "camera"):
+        out = tmp_path / task
+        cmd = [sys.executable, "-m", "tissuerl.demos.cli", "record", str(out), "--num", "1",
+               "--task", task]  # fmt: skip
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        layouts[task] = np.asarray(Demonstration(out / "demo_000.mkv").metadata.layout["tissue"])
+    assert np.abs(layouts["large"] - layouts["paper"]).max() > 20.0
+    np.testing.assert_allclose(layouts["camera"], layouts["paper"], atol=0.5)

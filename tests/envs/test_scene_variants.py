@@ -304,3 +304,55 @@ def test_vision_env_runs_with_shafts():
     td = env.reset()
     assert td["tissue_found"].all() and td["robot_found"].all()
     env.close()
+
+
+# -- 6. two-cell (bending) springs and free edges ---------------------------------------------
+def test_bend_springs_span_two_cells_and_follow_set_params():
+    scene = SceneConfig(stiffness=4.0, bend_stiffness_factor=3.0)
+    sim = TissueSim(scene)
+    m = sim.model
+    bends = [i for i in range(m.ntendon) if m.tendon(i).name.startswith("b")]
+    assert bends
+    np.testing.assert_allclose(m.tendon_stiffness[bends], 12.0)
+    # each spans two lattice cells at rest: 2 x the spacing along an axis, or the diagonal's
+    lengths = m.tendon_lengthspring[bends, 0]
+    assert lengths.min() > 1.9 * 0.16 / 12 * 0.75  # two rows of 10 mm at least
+    sim.set_params(stiffness=8.0)
+    np.testing.assert_allclose(m.tendon_stiffness[bends], 24.0)
+    plain = TissueSim(SceneConfig()).model
+    assert not [i for i in range(plain.ntendon) if plain.tendon(i).name.startswith("b")]
+
+
+def test_bend_springs_keep_a_large_workspace_from_folding():
+    """The lattice alone folds at a grasp patch's corner when the wrists are dragged far
+    (the env raises); two-cell springs keep every element the right way up."""
+    from tissuerl.envs import TissueSimulationError
+
+    def drive(scene):
+        env = TissueEnv(TissueConfig(workspace_half_px=90, scene=scene), seed=21)
+        g = torch.Generator().manual_seed(21)
+        td = env.reset()
+        for _ in range(150):
+            td["action"] = (torch.rand(2, 2, generator=g) * 2 - 1) * 10
+            td = env.step(td)["next"]
+        return env.tasks[0].sim.min_area_ratio()
+
+    with pytest.raises(TissueSimulationError, match="folded"):
+        drive(SceneConfig(stiffness=4.0))
+    assert drive(SceneConfig(stiffness=4.0, bend_stiffness_factor=3.0)) > 0.0
+
+
+def test_free_edges_move_and_fixed_ones_do_not():
+    scene = SceneConfig(fixed_edges=("top",))
+    sim = TissueSim(scene)
+    nx, ny = scene.nodes
+    fixed = sim.boundary_mask().reshape(ny, nx)
+    assert fixed[0].all() and not fixed[1:].any()
+    task = TissueTask(TissueConfig(scene=scene))
+    rest = task.sim.node_xy().reshape(ny, nx, 2)
+    task.settle_at(task.rest_wrist_px + np.array([[0.0, 40.0], [0.0, 40.0]]))
+    moved = np.linalg.norm(task.sim.node_xy().reshape(ny, nx, 2) - rest, axis=-1)
+    assert moved[0].max() == 0.0, "the attached edge stays put"
+    assert moved[-1].max() > 1e-3, "the free bottom edge follows the pull"
+    with pytest.raises(ValueError, match="unknown edges"):
+        SceneConfig(fixed_edges=("north",))

@@ -40,20 +40,50 @@ def test_the_paper_task_is_exactly_todays() -> None:
     assert entry.demo_task is None
 
 
+@pytest.mark.parametrize("obs", ["state", "vision"])
 @pytest.mark.parametrize("name", BUILTIN)
-def test_every_task_passes_the_battery(name: str) -> None:
-    env, twin = tissuerl.make(name, seed=3), tissuerl.make(name, seed=3)
+def test_every_task_passes_the_battery(name: str, obs: str) -> None:
+    env, twin = (
+        tissuerl.make(name, seed=3, obs_source=obs),
+        tissuerl.make(name, seed=3, obs_source=obs),
+    )
     try:
         check_env_specs(env)
-        a = env.rollout(3, _random_policy(0))
-        b = twin.rollout(3, _random_policy(0))
-        assert torch.equal(a["next", "tissue_px"], b["next", "tissue_px"]), "same seed, same run"
+        env.set_seed(3)  # check_env_specs drew episodes of its own
+        a = env.rollout(3, _random_policy(0), break_when_any_done=False)
+        b = twin.rollout(3, _random_policy(0), break_when_any_done=False)
+        # same seed, same run (two GL contexts may differ in a rotated edge's last bit)
+        tol = 0.0 if obs == "state" else 1e-3
+        torch.testing.assert_close(a["next", "tissue_px"], b["next", "tissue_px"], atol=tol, rtol=0)
         assert (a["next", "tissue_px"] - a["tissue_px"]).abs().amax() > 0.1
         env.set_seed(4)
         assert not torch.equal(a["target_px"][0], env.reset()["target_px"]), "targets randomised"
     finally:
         env.close()
         twin.close()
+
+
+@pytest.mark.parametrize("name", BUILTIN)
+def test_every_planner_drives_every_task(name: str) -> None:
+    """Each registered planner (model-based ones with an untrained model) makes moves the
+    task accepts, within its workspace."""
+    from tissuerl.models import TissueDynamics
+    from tissuerl.planners import PlannerSettings, list_planners, make_planner, planner_entry
+
+    env = tissuerl.make(name, seed=5, obs_source="state")
+    settings = PlannerSettings(num_candidates=64, horizon=3, seed=0)
+    for planner_name in list_planners():
+        model = TissueDynamics(env.num_points, env.num_arms, seed=0)
+        model = model if planner_entry(planner_name).uses_model else None
+        planner = make_planner(
+            planner_name, model, workspace_px=env.workspace_px, settings=settings
+        )
+        td = env.rollout(3, policy=planner, break_when_any_done=False)
+        assert torch.isfinite(td["next", "tissue_px"]).all()
+        ws = env.workspace_px
+        robot = td["next", "robot_px"]
+        assert ((robot >= ws[:, 0] - 1e-3) & (robot <= ws[:, 1] + 1e-3)).all(), planner_name
+    env.close()
 
 
 @pytest.mark.slow

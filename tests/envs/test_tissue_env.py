@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from tissuerl.envs import SceneConfig, TissueConfig, TissueEnv, TissueSimulationError
@@ -128,7 +129,9 @@ def test_folded_element_raises_clear_error():
         grip_stiffness=400.0,
     )
     env = TissueEnv(TissueConfig(scene=scene, workspace_half_px=60), seed=0)
-    td = env.reset()
+    with pytest.raises(TissueSimulationError, match="settling a target: .*folded over"):
+        env.reset()  # a sampled target's placement folds it too: no target from a folded sheet
+    td = env.reset(TensorDict({"target_px": torch.zeros(4, 2)}, []))
     with pytest.raises(TissueSimulationError, match="folded over"):
         for _ in range(20):
             td["action"] = torch.tensor([[10.0, 0.0], [-10.0, 0.0]])
@@ -264,3 +267,17 @@ def test_vision_observation_source_tracks_the_rendered_markers():
     assert worst < 0.5, worst
     with pytest.raises(ValueError, match="obs_source"):
         TissueEnv(obs_source="camera")
+
+
+@pytest.mark.parametrize("batch", [(), (2,)], ids=["serial", "threads"])
+def test_diverged_physics_raises_even_after_mujocos_silent_reset(batch):
+    """An unstable scene makes MuJoCo reset the state to its rest pose (finite positions, no
+    folded element) and carry on: the env must still raise, naming the divergence."""
+    cfg = TissueConfig(scene=SceneConfig(stiffness=400.0))  # explicit springs, 5 ms: unstable
+    env = TissueEnv(cfg, seed=0, batch_size=batch)
+    td = env.reset(TensorDict({"target_px": torch.zeros(*batch, 4, 2)}, batch))
+    with pytest.raises(TissueSimulationError, match="diverged"):
+        for _ in range(5):
+            td["action"] = torch.full((*batch, 2, 2), 10.0)
+            td = env.step(td)["next"]
+    env.close()

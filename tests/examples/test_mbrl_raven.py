@@ -130,3 +130,29 @@ def test_other_planners_run_in_process(planner, tmp_path):
     assert summary["planner"] == planner
     assert ("exploration_actions" in summary) == (planner != "jacobian")  # jacobian: model-free
     check_summary(out, 4)
+
+
+@pytest.mark.parametrize(
+    ("task", "mode"),
+    [("unreachable", "lfd"), ("surface", "rl")],
+    ids=["unreachable-lfd", "surface-rl"],
+)
+def test_a_named_task_in_both_modes(task, mode, tmp_path):
+    """``--task``: the summary judges success against the task's own (floor-raised) threshold,
+    and LfD records its demonstrations on the task's tissue."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import mbrl_raven
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    out = tmp_path / task
+    extra = ["--num-demos", "1", "--pretrain-steps", "30"] if mode == "lfd" else RL[2:]
+    summary = mbrl_raven.main(
+        ["--task", task, "--mode", mode, *extra, *TINY, "--obs", "state", "--no-video",
+         "--budget", "30", "--out", str(out)]
+    )  # fmt: skip
+    assert summary["task"] == task and summary["mode"] == mode
+    floor = summary["target_floor_px2"]
+    assert (floor > 0) == (task == "unreachable")
+    assert summary["success_px2"] == pytest.approx(50.0 + floor)
+    assert summary["success"] == (summary["final_error_px2"] < summary["success_px2"])

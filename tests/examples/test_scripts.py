@@ -134,3 +134,33 @@ def test_bench_tracking(source, tmp_path):
     figure(r"MarkerTracker.track: median NUMBER ms wall, \S+ ms CPU", stdout)
     figure(r"full-frame search alone .*: median NUMBER ms wall", stdout)
     figure(r"max tissue error over the run: NUMBER px", stdout, positive=False)
+
+
+def test_task_cards_quick(tmp_path):
+    """The cards' cheap version on three tasks that exercise its three paths: the paper's,
+    per-point targets with floors, and vision with occluding instruments."""
+    tasks = ["paper", "unreachable", "occlusion"]
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "tasks.md").write_text("# Tasks\n\n<!-- cards -->\nold\n<!-- /cards -->\nafter\n")
+    args = [*tasks, "--quick", "--out", str(tmp_path / "cards"), "--docs", str(docs)]
+    stdout = run("benchmarks/task_cards.py", args, tmp_path, timeout=600)
+    cards = json.loads((tmp_path / "cards" / "task_cards.json").read_text())["cards"]
+    assert [c["task"] for c in cards] == tasks
+    for c in cards:
+        assert c["initial"]["initial_error_px2_quartiles"][1] > 0
+        assert c["initial"]["travel_px_median"] > 0
+        assert len(c["episode_seeds"]) == 2 and min(c["episode_seeds"]) >= 9000
+        for method in ("jacobian", "lfd", "rl"):
+            m = c[method]
+            assert 0.0 <= m["success"] <= 1.0 and len(m["actions"]) == 2
+            assert all(-1 <= a <= 8 for a in m["actions"])
+        assert c["nonlinearity"]["r2_linear"] <= 1.0 and c["speed"]["x_real_time"] > 0
+        figure(rf"^== {c['task']}: .*\n(?:.*\n)*?speed\s+NUMBER periods/s", stdout)
+    unreachable = cards[1]["initial"]["floor_px2_quartiles"]
+    assert unreachable[1] > 0 and cards[0]["initial"]["floor_px2_quartiles"] == [0.0] * 3
+    text = (docs / "tasks.md").read_text()
+    assert "old" not in text and text.endswith("<!-- /cards -->\nafter\n")
+    assert "| `unreachable` |" in text
+    for name in tasks:
+        check_png(docs / "images" / "tasks" / f"{name}.png")

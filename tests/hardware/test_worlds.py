@@ -81,3 +81,26 @@ def test_sim_world_is_a_world_and_draws_its_own_lattice() -> None:
         assert np.abs(error).max() < 0.1  # 0.03 to 0.05 px at rest and after moves
     finally:
         world.close()
+
+
+@pytest.mark.parametrize("task", ["surface", "occlusion"])
+def test_sim_world_simulates_the_named_task(task: str) -> None:
+    """``--world sim --task NAME``: the fake Raven's tissue is that task's (friction holds
+    the surface task's sheet against a move the paper's follows)."""
+    envs = pytest.importorskip("tissuerl.envs")
+    world, paper = make_world("sim", task=task), make_world("sim")
+    try:
+        assert world.task.config == envs.task_entry(task).config
+        pos = world.home_um.copy()
+        pos[0, 0] += 300.0  # 0.3 mm
+        moved = []
+        for w in (world, paper):
+            before = w.markers(w.home_um)[2:]
+            w.advance(pos, 0.5)
+            moved.append(np.abs(w.markers(pos)[2:] - before).max())
+        assert np.isfinite(moved).all() and moved[1] > 0.05
+        if task == "surface":
+            assert moved[0] < 0.5 * moved[1]
+    finally:
+        world.close()
+        paper.close()

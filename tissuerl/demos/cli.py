@@ -27,10 +27,13 @@ def _record(args: argparse.Namespace) -> int:
     from tissuerl.demos.scripted import record_scripted_demos
 
     t0 = time.perf_counter()
+    from tissuerl.envs import task_entry
+
     paths = record_scripted_demos(
         args.out_dir,
         num_demos=args.num,
         seed=args.seed,
+        config=task_entry(args.task).demo_config(),
         frames_per_period=args.frames_per_period,
         fast_render=not args.full_render,
         verbose=True,
@@ -50,8 +53,11 @@ def _teleop(args: argparse.Namespace) -> int:
     from tissuerl.demos.teleop import NoDisplayError, TeleopSession
 
     try:
+        from tissuerl.envs import task_entry
+
         session = TeleopSession(
             args.path,
+            config=task_entry(args.task).demo_config(),
             seed=args.seed,
             step_px=args.step_px,
             frames_per_period=args.frames_per_period,
@@ -123,6 +129,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("out_dir", type=Path)
     r.add_argument("--num", type=int, default=3, help="number of demonstrations")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--task", default="paper", help="registered task (its demonstrations' tissue)")
     r.add_argument("--frames-per-period", type=int, default=1, help="video frames per 0.5 s")
     r.add_argument(
         "--full-render", action="store_true", help="render exactly like TissueEnv (slower)"
@@ -132,6 +139,7 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("teleop", help="drive the simulated arms from the keyboard")
     t.add_argument("path", type=Path, help="video to record (.mkv)")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--task", default="paper", help="registered task (its demonstrations' tissue)")
     t.add_argument("--step-px", type=float, default=3.0)
     t.add_argument("--frames-per-period", type=int, default=1)
     t.add_argument("--max-steps", type=int, default=None)

@@ -203,8 +203,16 @@ class TaskEnv(EnvBase):
         if self._tracker_config is None:
             from tissuerl.vision import TrackerConfig
 
-            self._tracker_config = TrackerConfig.for_counts(self.num_points, self.num_arms)
+            self._tracker_config = TrackerConfig.for_counts(
+                self.num_points, self.num_arms, area_scale=self.marker_area_scale
+            )
         return self._tracker_config
+
+    @property
+    def marker_area_scale(self) -> float:
+        """How much larger (in area) markers appear than in the paper's camera; the default
+        tracker's blob-area limits follow it. A backend with another camera overrides it."""
+        return 1.0
 
     @property
     def workspace_px(self) -> torch.Tensor:

@@ -23,6 +23,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
+from tissuerl.envs.sim import TissueSimulationError, _took_bad_step
 from tissuerl.envs.task import TissueTask
 
 __all__ = ["FloorResult", "settle_many", "target_floor"]
@@ -92,6 +93,11 @@ def settle_many(
             [sim.model] * k, datas, np.repeat(initial[None], k, 0), np.stack(controls),
             control_spec=_MOCAP.value,
         )  # fmt: skip
+        if any([_took_bad_step(d) for d in datas]):
+            raise TissueSimulationError(
+                "the physics diverged while settling wrist placements; lower "
+                "SceneConfig.timestep or the spring stiffnesses"
+            )
         out = []
         for final, control in zip(state[:, -1], controls, strict=True):
             mujoco.mj_setState(sim.model, sim.data, final, _FULL)

@@ -118,7 +118,7 @@ def _add_nodes(root: mjcf.RootElement, cfg: SceneConfig) -> dict[tuple[int, int]
             x, y = cfg.node_rest_xy(col, row)
             name = node_name(col, row)
             body = world.add("body", name=name, pos=(x, y, 0))
-            if not is_boundary(col, row, cfg.nodes):
+            if not cfg.is_fixed(col, row):
                 for axis_name, axis in (("x", (1, 0, 0)), ("y", (0, 1, 0))):
                     body.add(
                         "joint",
@@ -198,12 +198,32 @@ def _add_springs(root: mjcf.RootElement, cfg: SceneConfig) -> None:
             for c2, r2 in neighbours:
                 if not (0 <= c2 < nx and 0 <= r2 < ny):
                     continue
-                if is_boundary(col, row, cfg.nodes) and is_boundary(c2, r2, cfg.nodes):
+                if cfg.is_fixed(col, row) and cfg.is_fixed(c2, r2):
                     continue  # both ends fixed: the spring would do nothing
                 tendon = root.tendon.add("spatial", name=f"s{col}_{row}_{c2}_{r2}", **spring)
                 tendon.add("site", site=node_name(col, row))
                 tendon.add("site", site=node_name(c2, r2))
                 pairs.append(((col, row), (c2, r2)))
+    # Springs across two cells resist a node passing between its neighbours, as bending
+    # springs do in mass-spring cloth: a planar lattice pushed in its plane folds where real
+    # tissue would wrinkle out of it, and these keep the large-workspace tasks unfolded.
+    if cfg.bend_stiffness_factor > 0:
+        bend = dict(spring, stiffness=cfg.bend_stiffness_factor * cfg.stiffness)
+        for row in range(ny):
+            for col in range(nx):
+                for c2, r2 in (
+                    (col + 2, row),
+                    (col, row + 2),
+                    (col + 2, row + 2),
+                    (col - 2, row + 2),
+                ):
+                    if not (0 <= c2 < nx and 0 <= r2 < ny):
+                        continue
+                    if cfg.is_fixed(col, row) and cfg.is_fixed(c2, r2):
+                        continue
+                    tendon = root.tendon.add("spatial", name=f"b{col}_{row}_{c2}_{r2}", **bend)
+                    tendon.add("site", site=node_name(col, row))
+                    tendon.add("site", site=node_name(c2, r2))
     # A two-value springlength is MuJoCo's dead-band spring: no force while the length lies
     # within [low, high], a linear spring towards the nearer end outside it. Group 3 is hidden
     # by MuJoCo's default visual options: each tier lies exactly over its lattice spring.

@@ -11,7 +11,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["SceneConfig", "is_boundary", "lattice_triangles", "node_name"]
+#: The sheet's four edges, all attached by default (the paper's scene).
+EDGES = ("top", "bottom", "left", "right")
+
+__all__ = ["EDGES", "SceneConfig", "is_boundary", "lattice_triangles", "node_name"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +60,12 @@ class SceneConfig:
         shaft_radius_m: radius of the instrument shafts, metres.
         shaft_length_m: length of the instrument shafts, metres.
         shaft_elevation_deg: angle of the shafts above the sheet plane, degrees.
+        bend_stiffness_factor: stiffness of springs spanning two cells (along rows, columns
+            and diagonals) relative to ``stiffness``; they keep nodes from passing between
+            their neighbours under in-plane compression (0: none, the paper's lattice).
+        fixed_edges: which edges of the sheet are attached (fixed nodes): any of ``"top"``,
+            ``"bottom"``, ``"left"``, ``"right"``; the others are free, like a flap held
+            along one side.
     """
 
     nodes: tuple[int, int] = (13, 13)
@@ -108,6 +117,8 @@ class SceneConfig:
     shaft_radius_m: float = 0.004
     shaft_length_m: float = 0.15
     shaft_elevation_deg: float = 35.0
+    fixed_edges: tuple[str, ...] = EDGES
+    bend_stiffness_factor: float = 0.0
 
     def __post_init__(self) -> None:
         nx, ny = self.nodes
@@ -127,9 +138,18 @@ class SceneConfig:
                         f"SceneConfig.{label} point {(u, v)} must lie strictly inside the sheet "
                         "(fractions in (0, 1)), away from the fixed boundary"
                     )
+        unknown = set(self.fixed_edges) - set(EDGES)
+        if unknown:
+            raise ValueError(
+                f"SceneConfig.fixed_edges: unknown edges {sorted(unknown)}; use {EDGES}"
+            )
+        if not self.fixed_edges:
+            raise ValueError("SceneConfig.fixed_edges: at least one edge must be attached")
         self._check_variants()
 
     def _check_variants(self) -> None:
+        if self.bend_stiffness_factor < 0:
+            raise ValueError("SceneConfig.bend_stiffness_factor must be >= 0")
         for tier in self.stiffening:
             if len(tier) != 2 or not (0.0 < tier[0] < 1.0 and tier[1] > 0.0):
                 raise ValueError(
@@ -162,6 +182,12 @@ class SceneConfig:
         w, h = self.size_m
         return -w / 2 + w * col / (nx - 1), h / 2 - h * row / (ny - 1)
 
+    def is_fixed(self, col: int, row: int) -> bool:
+        """Whether lattice node (col, row) is attached (on one of the ``fixed_edges``)."""
+        nx, ny = self.nodes
+        on = {"left": col == 0, "right": col == nx - 1, "top": row == 0, "bottom": row == ny - 1}
+        return any(on[edge] for edge in self.fixed_edges)
+
     def uv_to_xy(self, uv: tuple[float, float]) -> tuple[float, float]:
         """World position (metres) of a sheet fraction at rest, (0, 0) the top-left corner."""
         w, h = self.size_m
@@ -174,7 +200,7 @@ def node_name(col: int, row: int) -> str:
 
 
 def is_boundary(col: int, row: int, nodes: tuple[int, int]) -> bool:
-    """Whether lattice node (col, row) lies on the fixed boundary."""
+    """Whether lattice node (col, row) lies on the sheet's edge (fixed or free)."""
     nx, ny = nodes
     return col in (0, nx - 1) or row in (0, ny - 1)
 

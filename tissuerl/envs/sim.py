@@ -27,10 +27,24 @@ _MOCAP = mujoco.mjtState.mjSTATE_MOCAP_POS
 
 
 def _tier_factor(tendon_name: str, scene: SceneConfig) -> float:
-    """A lattice spring's share of the lattice stiffness: 1, or its stiffening tier's factor
-    for a tier spring (named ``s..._t<k>`` by the scene builder)."""
+    """A lattice spring's share of the lattice stiffness: 1, its stiffening tier's factor for
+    a tier spring (named ``s..._t<k>`` by the scene builder), or the bending factor for a
+    two-cell spring (``b...``)."""
+    if tendon_name.startswith("b"):
+        return scene.bend_stiffness_factor
     _, sep, tier = tendon_name.rpartition("_t")
     return scene.stiffening[int(tier)][1] if sep and tier.isdigit() else 1.0
+
+
+_BADQACC = mujoco.mjtWarning.mjWARN_BADQACC
+
+
+def _took_bad_step(data: mujoco.MjData) -> bool:
+    """Whether MuJoCo met a NaN/huge acceleration since the last call (and reset the state:
+    ``mj_step`` then restarts from the model's rest pose, so positions stay finite)."""
+    count = data.warning[_BADQACC].number
+    data.warning[_BADQACC].number = 0
+    return count > 0
 
 
 class TissueSimulationError(RuntimeError):
@@ -85,9 +99,7 @@ class TissueSim:
         )
         self._spring_scale = np.ones(len(self._springs))
         self._stiffness = scene.stiffness
-        self._boundary = np.array(
-            [r in (0, ny - 1) or c in (0, nx - 1) for r in range(ny) for c in range(nx)]
-        )
+        self._boundary = np.array([scene.is_fixed(c, r) for r in range(ny) for c in range(nx)])
         mujoco.mj_forward(m, self.data)
         ends = [m.wrap_objid[m.tendon_adr[i] + np.arange(2)] for i in self._springs]
         self._spring_mid_xy = np.array([self.data.site_xpos[e, :2].mean(axis=0) for e in ends])
@@ -99,6 +111,8 @@ class TissueSim:
         self._rest_state = self.get_state()
         self._rest_area = self._signed_areas()
         self._renderers: dict[bool, tuple[mujoco.Renderer, mujoco.MjvOption]] = {}
+        #: Set when a step met an unstable acceleration (MuJoCo silently reset the physics).
+        self.diverged = False
 
     # -- state -----------------------------------------------------------------------------
     def get_state(self) -> np.ndarray:
@@ -307,6 +321,7 @@ def step_period(
                     mujoco.mj_kinematics(m, d)
                     on_substep(k)
             mujoco.mj_kinematics(m, d)
+            sim.diverged |= _took_bad_step(d)
         return
     initial = np.stack([sim._get(_FULL) for sim in sims])
     control = np.stack(paths)
@@ -317,6 +332,9 @@ def step_period(
         control,
         control_spec=_MOCAP.value,
     )
+    if any([_took_bad_step(d) for d in thread_data]):  # a thread cannot say which tissue
+        for sim in sims:
+            sim.diverged = True
     for sim, final, path in zip(sims, state[:, -1], paths, strict=True):
         mujoco.mj_setState(sim.model, sim.data, final, _FULL)
         sim.data.mocap_pos[:] = path[-1].reshape(-1, 3)

@@ -182,10 +182,11 @@ class TissueTask:
         Args:
             where: what to name in the message (e.g. ``"tissue 0 at step 12"``).
         """
-        if not np.all(np.isfinite(self.sim.data.qpos)):
+        if self.sim.diverged or not np.all(np.isfinite(self.sim.data.qpos)):
+            self.sim.diverged = False
             raise TissueSimulationError(
-                f"{where}: the physics diverged (NaN positions); lower SceneConfig.timestep or "
-                "the spring stiffnesses"
+                f"{where}: the physics diverged (unstable accelerations); lower "
+                "SceneConfig.timestep or the spring stiffnesses"
             )
         ratio = self.sim.min_area_ratio()
         if ratio <= self.config.min_area_ratio:
@@ -265,6 +266,7 @@ class TissueTask:
         try:
             self.sim.reset()
             self.settle_at(wrist_px)
+            self.check_valid("settling a target")
             return self.sim.tissue_px()
         finally:
             self.sim.set_state(saved)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import zlib
 from typing import TYPE_CHECKING
 
@@ -12,6 +13,7 @@ import torch
 
 from tissuerl.envs.contract import TaskEnv
 from tissuerl.envs.floor import target_floor
+from tissuerl.envs.scene_config import SceneConfig
 from tissuerl.envs.sim import step_period
 from tissuerl.envs.task import TissueConfig, TissueTask
 
@@ -134,6 +136,18 @@ class TissueEnv(TaskEnv):
             self._pool = mujoco.rollout.Rollout(nthread=num_threads)
             self._thread_data = [mujoco.MjData(self.tasks[0].sim.model) for _ in range(num_threads)]
         self._make_specs()
+
+    @property
+    def marker_area_scale(self) -> float:
+        """Area ratio of a marker disc in this camera to the paper's (zoom and height)."""
+        scene, paper = self.config.scene, SceneConfig()
+
+        def px_per_m(sc: SceneConfig) -> float:
+            return (
+                0.5 * sc.image_height / math.tan(math.radians(sc.fovy_deg) / 2) / sc.camera_height_m
+            )
+
+        return (px_per_m(scene) / px_per_m(paper)) ** 2
 
     def project(self, points_xyz: np.ndarray) -> np.ndarray:
         """Exact pinhole projection of world points (metres, ``[..., 3]``) to pixels."""

@@ -77,7 +77,9 @@ class ColorClass:
             raise ValueError(f"ColorClass {self.name!r}: need 0 <= min_area_px < max_area_px")
 
 
-def default_color_classes(num_points: int = 4, num_arms: int = 2) -> tuple[ColorClass, ...]:
+def default_color_classes(
+    num_points: int = 4, num_arms: int = 2, *, area_scale: float = 1.0
+) -> tuple[ColorClass, ...]:
     """The paper's markers: green tissue points and blue robot wrists.
 
     Thresholds were tuned on rendered and synthetic frames with Gaussian pixel noise
@@ -91,20 +93,24 @@ def default_color_classes(num_points: int = 4, num_arms: int = 2) -> tuple[Color
     Args:
         num_points: Number of tissue points (green markers).
         num_arms: Number of robot wrists (blue markers).
+        area_scale: How much larger the discs appear than in the paper's camera (area
+            ratio); the area limits scale with it (e.g. 2.25 for a camera 1.5x closer).
     """
+    if not area_scale > 0:
+        raise ValueError(f"area_scale must be positive, got {area_scale}")
     tissue = ColorClass(
         name="tissue",
         num_points=num_points,
         hsv_ranges=(((42, 110, 70), (78, 255, 255)),),
-        min_area_px=30.0,
-        max_area_px=200.0,
+        min_area_px=30.0 * area_scale,
+        max_area_px=200.0 * area_scale,
     )
     robot = ColorClass(
         name="robot",
         num_points=num_arms,
         hsv_ranges=(((105, 110, 70), (135, 255, 255)),),
-        min_area_px=40.0,
-        max_area_px=260.0,
+        min_area_px=40.0 * area_scale,
+        max_area_px=260.0 * area_scale,
     )
     return (tissue, robot)
 
@@ -201,10 +207,14 @@ class TrackerConfig:
             raise ValueError("TrackerConfig needs gate_px > 0 and max_misses >= 1")
 
     @classmethod
-    def for_counts(cls, num_points: int = 4, num_arms: int = 2, **kwargs) -> TrackerConfig:
+    def for_counts(
+        cls, num_points: int = 4, num_arms: int = 2, *, area_scale: float = 1.0, **kwargs
+    ) -> TrackerConfig:
         """Default green/blue classes for a task with ``num_points`` tissue points and
-        ``num_arms`` wrists; other fields as keyword arguments."""
-        return cls(classes=default_color_classes(num_points, num_arms), **kwargs)
+        ``num_arms`` wrists, their area limits scaled by ``area_scale`` (a closer or zoomed
+        camera); other fields as keyword arguments."""
+        classes = default_color_classes(num_points, num_arms, area_scale=area_scale)
+        return cls(classes=classes, **kwargs)
 
     def class_named(self, name: str) -> ColorClass:
         """The class called ``name``; raises ``KeyError`` listing the known names."""

@@ -71,7 +71,7 @@ class FakeRaven:
         from std_msgs.msg import String
 
         self.args = args
-        self.world = make_world(args.world, args.render)
+        self.world = make_world(args.world, args.render, args.task)
         self.msgs = load_raven_messages(args.state_version)
         self.rng = np.random.default_rng(args.seed)
         self.lock = threading.Lock()
@@ -258,13 +258,14 @@ class FakeRaven:
                 self.logfile.close()
 
 
-def make_world(kind: str = "kinematic", render: str = "raster") -> World:
+def make_world(kind: str = "kinematic", render: str = "raster", task: str = "paper") -> World:
     """The world the fake arms move.
 
     Args:
         kind: ``"kinematic"`` (:class:`FakeWorld`) or ``"sim"``
             (:class:`~tissuerl.hardware.fake.sim_world.SimWorld`, the MuJoCo tissue).
         render: the sim world's camera, ``"raster"`` or ``"mujoco"``.
+        task: the registered task whose tissue the sim world simulates (``tissuerl.make``).
 
     Raises:
         ValueError: for another ``kind``.
@@ -272,9 +273,10 @@ def make_world(kind: str = "kinematic", render: str = "raster") -> World:
     if kind == "kinematic":
         return FakeWorld()
     if kind == "sim":
+        from tissuerl.envs import task_entry
         from tissuerl.hardware.fake.sim_world import SimWorld
 
-        return SimWorld(render=render)
+        return SimWorld(task_entry(task).config, render=render)
     raise ValueError(f"unknown world {kind!r}: choose 'kinematic' or 'sim'")
 
 
@@ -299,6 +301,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=["kinematic", "sim"],
         default="kinematic",
         help="kinematic toy, or the simulated tissue (tissuerl.envs) in the loop",
+    )
+    p.add_argument(
+        "--task",
+        default="paper",
+        help="with --world sim: the registered task whose tissue is simulated (tissuerl.make)",
     )
     p.add_argument(
         "--render",
