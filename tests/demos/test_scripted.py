@@ -164,5 +164,8 @@ def test_record_takes_a_task_and_its_demonstration_camera(tmp_path):
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr
         layouts[task] = np.asarray(Demonstration(out / "demo_000.mkv").metadata.layout["tissue"])
+        # the closer camera's larger discs are still tracked (the sidecar's area limits scale)
+        summary = load_demonstrations([out / "demo_000.mkv"], progress=False, verbose=False)
+        assert summary.kept > 30, (task, summary)
     assert np.abs(layouts["large"] - layouts["paper"]).max() > 20.0
     np.testing.assert_allclose(layouts["camera"], layouts["paper"], atol=0.5)

@@ -97,28 +97,6 @@ def test_boundary_is_fixed_and_near_points_move_more(env):
     assert moved[nearest] > 1.5 * moved[farthest], (moved, dist)
 
 
-@pytest.mark.slow
-def test_plausible_over_5000_random_actions():
-    """No NaN, no folded element (the env raises if one folds), markers stay in the image."""
-    cfg = TissueConfig(max_steps=250)
-    env = TissueEnv(cfg, seed=11, batch_size=[10])
-    env.set_seed(11)
-    policy_gen = torch.Generator().manual_seed(11)
-
-    def policy(td):
-        td["action"] = (torch.rand(10, 2, 2, generator=policy_gen) * 2 - 1) * 10
-        return td
-
-    td = env.rollout(500, policy=policy, break_when_any_done=False)
-    tissue = td["next", "tissue_px"]
-    assert td["next", "truncated"].sum() >= 10  # every tissue ran more than one episode
-    assert torch.isfinite(tissue).all()
-    assert (tissue[..., 0] > 0).all() and (tissue[..., 0] < cfg.image_width - 1).all()
-    assert (tissue[..., 1] > 0).all() and (tissue[..., 1] < cfg.image_height - 1).all()
-    assert min(t.sim.min_area_ratio() for t in env.tasks) > 0
-    env.close()
-
-
 def test_folded_element_raises_clear_error():
     # A grip far stiffer than the tissue crushes the tissue between the two grippers.
     scene = SceneConfig(

@@ -156,7 +156,9 @@ class ScriptedDemonstrator:
         target = np.asarray(target_px, np.float64).reshape(cfg.num_points, 2)
         drv.reset(start_wrist_px)
         stop_px2 = cfg.success_px2 if s.stop_px2 is None else s.stop_px2
-        classes = default_color_classes(cfg.num_points, cfg.num_arms)
+        classes = default_color_classes(
+            cfg.num_points, cfg.num_arms, area_scale=cfg.scene.marker_area_scale
+        )
         rows = {"tissue_px": [drv.tissue_px()], "robot_px": [drv.wrist_px()]}
         commanded = []
         recorder = DemoRecorder(

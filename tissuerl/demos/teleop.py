@@ -221,7 +221,9 @@ class TeleopSession:
                 path,
                 fps=self.driver.fps,
                 control_period=cfg.control_period,
-                classes=default_color_classes(cfg.num_points, cfg.num_arms),
+                classes=default_color_classes(
+                    cfg.num_points, cfg.num_arms, area_scale=cfg.scene.marker_area_scale
+                ),
                 layout={"tissue": self.driver.tissue_px(), "robot": self.driver.wrist_px()},
                 targets=self.target_px,
                 source="teleop-sim",

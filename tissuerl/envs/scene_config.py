@@ -7,6 +7,7 @@ that the lattice and gripper builders can share them without importing each othe
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -181,6 +182,18 @@ class SceneConfig:
         nx, ny = self.nodes
         w, h = self.size_m
         return -w / 2 + w * col / (nx - 1), h / 2 - h * row / (ny - 1)
+
+    @property
+    def px_per_m(self) -> float:
+        """Image scale on the sheet's plane, pixels per metre (the paper's camera: 3,480)."""
+        focal = 0.5 * self.image_height / math.tan(math.radians(self.fovy_deg) / 2)
+        return focal / self.camera_height_m
+
+    @property
+    def marker_area_scale(self) -> float:
+        """How much larger (in area) a marker disc appears than in the paper's camera: the
+        default tracker's blob-area limits follow it (``TrackerConfig.for_counts``)."""
+        return (self.px_per_m / SceneConfig().px_per_m) ** 2
 
     def is_fixed(self, col: int, row: int) -> bool:
         """Whether lattice node (col, row) is attached (on one of the ``fixed_edges``)."""

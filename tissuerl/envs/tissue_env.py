@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import zlib
 from typing import TYPE_CHECKING
 
@@ -13,7 +12,6 @@ import torch
 
 from tissuerl.envs.contract import TaskEnv
 from tissuerl.envs.floor import target_floor
-from tissuerl.envs.scene_config import SceneConfig
 from tissuerl.envs.sim import step_period
 from tissuerl.envs.task import TissueConfig, TissueTask
 
@@ -140,14 +138,7 @@ class TissueEnv(TaskEnv):
     @property
     def marker_area_scale(self) -> float:
         """Area ratio of a marker disc in this camera to the paper's (zoom and height)."""
-        scene, paper = self.config.scene, SceneConfig()
-
-        def px_per_m(sc: SceneConfig) -> float:
-            return (
-                0.5 * sc.image_height / math.tan(math.radians(sc.fovy_deg) / 2) / sc.camera_height_m
-            )
-
-        return (px_per_m(scene) / px_per_m(paper)) ** 2
+        return self.config.scene.marker_area_scale
 
     def project(self, points_xyz: np.ndarray) -> np.ndarray:
         """Exact pinhole projection of world points (metres, ``[..., 3]``) to pixels."""
