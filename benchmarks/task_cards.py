@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
+import importlib
 import json
 import os
 import sys
@@ -332,7 +333,8 @@ def draw_picture(name: str, path: Path) -> None:
     )
     env.close()
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    small = cv2.resize(frame, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)  # for docs
+    cv2.imwrite(str(path), cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def print_card(c: dict) -> None:
@@ -427,9 +429,18 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "--from", dest="sources", type=Path, nargs="+", default=None,
         help="print (and --docs) the cards of earlier runs' task_cards.json instead of measuring",
     )  # fmt: skip
+    p.add_argument(
+        "--import", dest="modules", action="append", default=[], metavar="MODULE",
+        help="import MODULE first (it may register tasks of its own)",
+    )  # fmt: skip
     for f in dataclasses.fields(CardSettings):
         p.add_argument(f"--{f.name.replace('_', '-')}", type=int, default=None)
     args = p.parse_args(argv)
+    for module in args.modules:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            p.error(f"--import {module}: {exc}")
     s = QUICK if args.quick else CardSettings()
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(CardSettings)}
     s = dataclasses.replace(s, **{k: v for k, v in given.items() if v is not None})

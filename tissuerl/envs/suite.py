@@ -76,14 +76,15 @@ VISCOELASTIC = TissueConfig(target_settle_periods=10, scene=SceneConfig(damping=
 
 #: Heterogeneous tissue, new each episode: a stiff inclusion (a tumour, 5x stiffer, radius
 #: 19 mm) at a random place, lattice stiffness 6-12 N/m (inter-patient variation of
-#: soft-tissue moduli is about 2x) and damping 0.1-5 N s/m (from the paper's quick tissue
-#: to the viscoelastic task's creep) drawn per episode, and grasp points shifted by up to a
-#: cell: a method must adapt online. The inclusion's 60 N/m springs need a 2.5 ms step.
+#: soft-tissue moduli is about 2x) and damping 0.1-20 N s/m (from the paper's quick tissue
+#: to creep four times slower than the viscoelastic task's, relaxation time constants of
+#: up to about 7 s) drawn per episode, and grasp points shifted by up to a cell: a method
+#: must adapt online. The inclusion's 60 N/m springs need a 2.5 ms step.
 HETEROGENEOUS = TissueConfig(
     inclusion_radius_frac=0.12,
     inclusion_stiffness_factor=5.0,
     stiffness_range=(6.0, 12.0),
-    damping_range=(0.1, 5.0),
+    damping_range=(0.1, 20.0),
     grasp_jitter_nodes=1,
     target_settle_periods=10,
     scene=SceneConfig(timestep=0.0025, bend_stiffness_factor=1.0),
