@@ -3,7 +3,9 @@
 :class:`TaskEnv` owns what every backend shares (specs, reward, episode end, action bound and
 workspace clip, reachable targets, the vision option); :class:`TissueEnv` (MuJoCo) and
 :class:`KinematicEnv` (a linear toy) are backends of it, as is ``tissuerl.hardware.RavenEnv``
-(the robot). Named tasks: :func:`make`, :func:`list_tasks`, :func:`register_task`.
+(the robot). Named tasks: :func:`make`, :func:`list_tasks`, :func:`register_task`; the
+built-in suite is :mod:`tissuerl.envs.suite` (``docs/tasks.md`` has its difficulty cards),
+and :mod:`tissuerl.envs.floor` finds the best error reachable for a target.
 
 Importing this package loads MuJoCo and dm_control (not at ``import tissuerl``). Offscreen
 rendering defaults to EGL (``MUJOCO_GL=egl``) unless the variable is already set.
