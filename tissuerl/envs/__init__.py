@@ -18,7 +18,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from tissuerl.envs.camera import PinholeCamera  # noqa: E402
-from tissuerl.envs.contract import OBS_SOURCES, TaskEnv, TaskSpec, bound_and_clip  # noqa: E402
+from tissuerl.envs.contract import OBS_SOURCES, TaskEnv  # noqa: E402
 from tissuerl.envs.kinematic import KinematicConfig, KinematicEnv  # noqa: E402
 from tissuerl.envs.registry import (  # noqa: E402
     TaskEntry,
@@ -30,6 +30,7 @@ from tissuerl.envs.registry import (  # noqa: E402
 )
 from tissuerl.envs.scene import SceneConfig, build_scene  # noqa: E402
 from tissuerl.envs.sim import TissueSim, TissueSimulationError  # noqa: E402
+from tissuerl.envs.spec import TaskSpec, bound_and_clip  # noqa: E402
 from tissuerl.envs.task import TissueConfig, TissueTask  # noqa: E402
 from tissuerl.envs.tissue_env import TissueEnv  # noqa: E402
 

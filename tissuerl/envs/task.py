@@ -11,9 +11,9 @@ import dataclasses
 import numpy as np
 
 from tissuerl.costs import SUCCESS_PX2
-from tissuerl.envs.contract import TaskSpec, bound_and_clip
 from tissuerl.envs.scene import SceneConfig
 from tissuerl.envs.sim import TissueSim, TissueSimulationError, step_period
+from tissuerl.envs.spec import TaskSpec, bound_and_clip
 
 __all__ = ["TissueConfig", "TissueTask", "WristCommand"]
 
@@ -168,7 +168,7 @@ class TissueTask:
         """Turn an action (wrist displacements, pixels, ``[A, 2]``) into this period's command.
 
         The action is bounded to ``max_step_px`` and the desired positions clipped into the
-        workspace (:func:`~tissuerl.envs.contract.bound_and_clip`, the contract's own rule);
+        workspace (:func:`~tissuerl.envs.spec.bound_and_clip`, the contract's own rule);
         both are reported per arm in ``clipped``, never silently applied.
         """
         want, clipped = bound_and_clip(
