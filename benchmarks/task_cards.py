@@ -212,24 +212,19 @@ def run_episodes(name: str, s: CardSettings, make_controller, seeds: list[int]) 
     }
 
 
-def mpc(model, env, s: CardSettings, seed: int):
+def planner(name: str, model, env, s: CardSettings, seed: int):
+    """A registered planner with the card's MPC settings and the env's bound and workspace."""
     from tissuerl.training.builders import make_planner
 
     return make_planner(
-        "random", model, workspace_px=env.workspace_px, seed=seed,
-        num_candidates=s.candidates, horizon=s.horizon,
+        name, model, workspace_px=env.workspace_px, seed=seed, num_candidates=s.candidates,
+        horizon=s.horizon, max_step_px=env.task_spec.max_step_px,
     )  # fmt: skip
 
 
 def jacobian(name: str, s: CardSettings, seeds: list[int]) -> dict:
-    from tissuerl.planners import PlannerSettings, make_planner
-
     def make(env, i):
-        spec = env.task_spec
-        settings = PlannerSettings(max_step_px=spec.max_step_px, seed=s.seed + i)
-        return make_planner(
-            "jacobian", None, workspace_px=env.workspace_px, settings=settings
-        ), None
+        return planner("jacobian", None, env, s, s.seed + i), None
 
     return run_episodes(name, s, make, seeds)
 
@@ -253,7 +248,7 @@ def lfd(name: str, s: CardSettings, seeds: list[int], demo_dir: Path) -> dict:
 
     def make(env, i):
         learner = copy.deepcopy(pretrained)
-        return mpc(learner.model, env, s, s.seed + i), learner
+        return planner("random", learner.model, env, s, s.seed + i), learner
 
     out = run_episodes(name, s, make, seeds)
     out["demo_transitions"] = len(buffer)
@@ -276,7 +271,7 @@ def rl(name: str, s: CardSettings, seeds: list[int]) -> dict:
     def make(env, i):
         model, _ = make_learner_parts(env.num_points, env.num_arms, seed=s.seed)
         model.load_state_dict(state)
-        return mpc(model, env, s, s.seed + i), None
+        return planner("random", model, env, s, s.seed + i), None
 
     return run_episodes(name, s, make, seeds)
 

@@ -314,9 +314,12 @@ def test_bend_springs_span_two_cells_and_follow_set_params():
     bends = [i for i in range(m.ntendon) if m.tendon(i).name.startswith("b")]
     assert bends
     np.testing.assert_allclose(m.tendon_stiffness[bends], 12.0)
-    # each spans two lattice cells at rest: 2 x the spacing along an axis, or the diagonal's
+    # each spans two lattice cells at rest: the shortest is two rows (2 x 10 mm), the longest
+    # a diagonal across two cells each way
     lengths = m.tendon_lengthspring[bends, 0]
-    assert lengths.min() > 1.9 * 0.16 / 12 * 0.75  # two rows of 10 mm at least
+    row, col = scene.size_m[1] / 12, scene.size_m[0] / 12
+    np.testing.assert_allclose(lengths.min(), 2 * row)
+    np.testing.assert_allclose(lengths.max(), 2 * np.hypot(row, col))
     sim.set_params(stiffness=8.0)
     np.testing.assert_allclose(m.tendon_stiffness[bends], 24.0)
     plain = TissueSim(SceneConfig()).model

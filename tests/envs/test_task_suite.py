@@ -1,9 +1,9 @@
-"""The built-in task suite: every task obeys the contract, stays physical, and is what it says.
+"""The built-in task suite: every task stays physical and is what it says.
 
-The difficulty of each task is measured by ``benchmarks/task_cards.py`` (a cheap run of it is
-in ``tests/examples``); here each task is checked for what must hold whatever the numbers:
-the shared battery, no inverted or exploded tissue over 1,000 random 10 px actions, every
-planner driving it, and the
+The contract's shared battery runs every task (``tests/envs/test_contract.py``) and
+``benchmarks/task_cards.py`` measures each one's difficulty (a cheap run of it is in
+``tests/examples``). Here each task is checked for what must hold whatever the numbers: no
+inverted or exploded tissue over 1,000 random 10 px actions, every planner driving it, and the
 mechanism that makes it the task it claims to be.
 """
 
@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.envs.utils import check_env_specs
 
 import tissuerl
 from tissuerl.envs import TissueConfig, TissueEnv, task_entry
@@ -39,29 +38,6 @@ def test_the_paper_task_is_exactly_todays() -> None:
     assert entry.config == TissueConfig() == PAPER
     assert entry.env is TissueEnv and dict(entry.env_kwargs) == {}
     assert entry.demo_task is None
-
-
-@pytest.mark.parametrize("obs", ["state", "vision"])
-@pytest.mark.parametrize("name", BUILTIN)
-def test_every_task_passes_the_battery(name: str, obs: str) -> None:
-    env, twin = (
-        tissuerl.make(name, seed=3, obs_source=obs),
-        tissuerl.make(name, seed=3, obs_source=obs),
-    )
-    try:
-        check_env_specs(env)
-        env.set_seed(3)  # check_env_specs drew episodes of its own
-        a = env.rollout(3, _random_policy(0), break_when_any_done=False)
-        b = twin.rollout(3, _random_policy(0), break_when_any_done=False)
-        # same seed, same run (two GL contexts may differ in a rotated edge's last bit)
-        tol = 0.0 if obs == "state" else 1e-3
-        torch.testing.assert_close(a["next", "tissue_px"], b["next", "tissue_px"], atol=tol, rtol=0)
-        assert (a["next", "tissue_px"] - a["tissue_px"]).abs().amax() > 0.1
-        env.set_seed(4)
-        assert not torch.equal(a["target_px"][0], env.reset()["target_px"]), "targets randomised"
-    finally:
-        env.close()
-        twin.close()
 
 
 @pytest.mark.parametrize("name", BUILTIN)

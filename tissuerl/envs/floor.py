@@ -6,13 +6,13 @@ only two robot arms". A controller is then judged against the floor, the smalles
 of any wrist placement in the workspace, found here by optimising the placement directly on
 the simulator's settled response (Levenberg-Marquardt on finite differences, box-constrained
 by clipping). Each settle starts from rest, like the target's own draw
-(:meth:`~tissuerl.envs.TissueTask.settled_tissue`); the settles of one iteration run in
-parallel on MuJoCo's native threads (``mujoco.rollout``).
+(:meth:`~tissuerl.envs.TissueTask.settled_tissue`); an iteration's probes run in parallel on
+MuJoCo's native threads (``mujoco.rollout``), then its trial steps (one per damping) do.
 
 We wrote the optimiser rather than take scipy's ``least_squares``: each of its residual calls
-would be one settle, serial, while here one iteration's probes and trial steps are one
-batched rollout. The floor is the best error found, an upper bound on the true minimum (a
-placement could exist that it missed); ``FloorResult.evaluations`` says how hard it looked.
+would be one settle, serial, while here each iteration's settles are two batched rollouts. The
+floor is the best error found, an upper bound on the true minimum (a placement could exist that
+it missed); ``FloorResult.evaluations`` says how hard it looked.
 """
 
 from __future__ import annotations
@@ -50,7 +50,10 @@ class FloorResult:
 
 
 def settle_many(
-    task: TissueTask, wrist_px: np.ndarray, pool: mujoco.rollout.Rollout | None = None
+    task: TissueTask,
+    wrist_px: np.ndarray,
+    pool: mujoco.rollout.Rollout | None = None,
+    datas: list[mujoco.MjData] | None = None,
 ) -> np.ndarray:
     """Where the tissue points settle for each of ``K`` wrist placements, from rest.
 
@@ -61,23 +64,22 @@ def settle_many(
         task: the task whose tissue (model, current parameters) is settled; its episode
             state is not touched.
         wrist_px: placements ``[K, A, 2]``, pixels (clipped into the workspace).
-        pool: a rollout thread pool (default: a serial one-off loop).
+        pool: a rollout thread pool (default: one :meth:`TissueTask.settled_tissue` after
+            the other).
+        datas: one scratch ``MjData`` of the task's model per pool thread (default: two).
 
     Returns:
         Tissue-point pixels ``[K, P, 2]``.
     """
-    sim = task.sim
     wrist_px = np.asarray(wrist_px, dtype=np.float64)
+    if pool is None:
+        return np.stack([task.settled_tissue(w) for w in wrist_px])
+    sim = task.sim
+    if datas is None:
+        datas = [mujoco.MjData(sim.model) for _ in range(2)]
     saved = sim.get_state()
     try:
         sim.reset()
-        if pool is None:
-            out = []
-            for w in wrist_px:
-                task.settle_at(w)
-                out.append(sim.tissue_px())
-                sim.reset()
-            return np.stack(out)
         nsub = task.nsub
         periods = 1 + task.config.target_settle_periods
         initial = np.empty(mujoco.mj_stateSize(sim.model, _FULL))
@@ -88,7 +90,6 @@ def settle_many(
             move = sim.gripper_path(mocap, nsub)
             controls.append(np.concatenate([move, np.repeat(move[-1:], nsub * (periods - 1), 0)]))
         k = len(wrist_px)
-        datas = [mujoco.MjData(sim.model) for _ in range(2)]
         state, _ = pool.rollout(
             [sim.model] * k, datas, np.repeat(initial[None], k, 0), np.stack(controls),
             control_spec=_MOCAP.value,
@@ -151,8 +152,9 @@ def target_floor(
     if starts is None:
         starts = (0.5 * (lo + hi))[None]
     starts = np.clip(np.asarray(starts, dtype=np.float64), lo, hi)
+    datas = [mujoco.MjData(task.sim.model) for _ in range(nthread)]
     with mujoco.rollout.Rollout(nthread=nthread) as pool:
-        tissue = settle_many(task, starts, pool)
+        tissue = settle_many(task, starts, pool, datas)
         evaluations = len(starts)
         errors = _errors(tissue, target)
         best = int(np.argmin(errors))
@@ -164,12 +166,9 @@ def target_floor(
             steps = np.where(x + probe_px <= hi.reshape(-1), probe_px, -probe_px)
             probes = x[None] + np.diag(steps)
             r = (target - s).reshape(-1)
-            jac_cols = []  # filled after the settle; trial steps need the Jacobian first
-            probe_tissue = settle_many(task, probes.reshape(-1, *shape), pool)
+            probe_tissue = settle_many(task, probes.reshape(-1, *shape), pool, datas)
             evaluations += len(probes)
-            for k in range(len(x)):
-                jac_cols.append((probe_tissue[k] - s).reshape(-1) / steps[k])
-            jac = np.stack(jac_cols, -1)  # [2P, 2A]
+            jac = ((probe_tissue - s).reshape(len(x), -1) / steps[:, None]).T  # [2P, 2A]
             gram = jac.T @ jac
             scale = float(np.trace(gram)) / len(x) + 1e-12
             trials = [
@@ -180,7 +179,7 @@ def target_floor(
                 )
                 for d in dampings
             ]
-            trial_tissue = settle_many(task, np.stack(trials).reshape(-1, *shape), pool)
+            trial_tissue = settle_many(task, np.stack(trials).reshape(-1, *shape), pool, datas)
             evaluations += len(trials)
             trial_errors = _errors(trial_tissue, target)
             k = int(np.argmin(trial_errors))

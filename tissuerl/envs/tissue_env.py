@@ -169,18 +169,16 @@ class TissueEnv(TaskEnv):
             task.sim.scene,
             self.config,
             task.sim.model.tendon_stiffness.tobytes(),
+            task.sim.model.dof_damping.tobytes(),
             np.asarray(target_px, dtype=np.float32).tobytes(),
         )
         if key not in _FLOORS:
-            # the centres and a few seeded random placements: the floor is multimodal
+            # the squares' centres and four placements seeded by the target: the search is
+            # local, and a start far from the best placement may end in another minimum
             rng = np.random.default_rng(zlib.crc32(key[-1]))
-            ws = task.workspace_px
-            starts = np.concatenate(
-                [
-                    0.5 * (ws[None, :, 0] + ws[None, :, 1]),
-                    rng.uniform(ws[:, 0], ws[:, 1], (4, *ws[:, 0].shape)),
-                ]
-            )
+            ws = task.workspace_px  # [A, 2, 2]
+            random = rng.uniform(ws[:, 0], ws[:, 1], (4, *ws[:, 0].shape))
+            starts = np.concatenate([ws.mean(axis=1)[None], random])
             if len(_FLOORS) > 4096:
                 _FLOORS.clear()
             _FLOORS[key] = target_floor(task, target_px, starts).floor_px2

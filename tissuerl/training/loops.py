@@ -215,8 +215,9 @@ def control(
         env: the environment (``TissueEnv`` contract), batch ``()`` or ``[B]``.
         planner: the controller (a :class:`~tissuerl.planners.Planner`).
         max_actions: most actions per env.
-        threshold_px2: success threshold on the total error, px² (default: the env's
-            ``success_px2``, the paper's 50).
+        threshold_px2: success threshold on the total error, px² (default: this episode's,
+            read after the reset: the env's ``success_px2``, the paper's 50, plus the
+            target's floor where targets may be unreachable; :func:`episode_threshold`).
         target_px: targets ``[*B, P, 2]`` for the reset (default: the env samples them).
         learner: learn online from every action (Algorithm 2); ``None`` keeps the model fixed.
         stop_on_success: end when every env is below the threshold (else run on, as for the
