@@ -1,0 +1,233 @@
+"""The work of one cell: learn a controller as the method says, then run it on held-out targets.
+
+A *mode* turns a cell into controllers: ``mode(cell, work_dir) -> (controllers, info)`` where
+``controllers`` maps an evaluation's label suffix to ``make(env, episode) -> (planner,
+learner or None)``, called afresh for every episode, and ``info`` is plain data on the learning
+run. :data:`MODES` holds the built-in ones (``"none"``, ``"lfd"``, ``"rl"``, ``"idle"``);
+:func:`register_mode` adds a user's. :func:`run_cell` runs a cell in the calling process;
+the runner calls it inside a Ray task.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import socket
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from tissuerl.bench.study import Cell, Method
+
+__all__ = [
+    "MODES",
+    "episode_seeds",
+    "evaluate_controller",
+    "make_method_planner",
+    "register_mode",
+    "run_cell",
+]
+
+Controller = Callable[[object, int], tuple[object, object]]
+Mode = Callable[[Cell, Path], tuple[dict[str, Controller], dict]]
+
+
+def episode_seeds(task: str, first: int, count: int) -> list[int]:
+    """The first ``count`` episode seeds from ``first`` on whose episode does not start solved
+    (already below the success threshold, which would count as a success of every method)."""
+    import tissuerl
+
+    seeds, env = [], tissuerl.make(task, obs_source="state")
+    for seed in range(first, first + 10 * count + 50):
+        env.set_seed(seed)
+        if float(env.reset()["error_px2"]) >= float(env.episode_success_px2):
+            seeds.append(seed)
+        if len(seeds) == count:
+            break
+    env.close()
+    if len(seeds) < count:
+        raise RuntimeError(f"task {task!r}: only {len(seeds)} of {count} episodes start unsolved")
+    return seeds
+
+
+def make_method_planner(method: Method, model, env, seed: int, step="variable"):
+    """``method``'s planner with its MPC settings and the env's bound and workspace."""
+    from tissuerl.training.builders import make_planner, parse_step
+
+    return make_planner(
+        method.planner, model, workspace_px=env.workspace_px, seed=seed,
+        num_candidates=method.candidates, horizon=method.horizon,
+        step_px=parse_step(step), max_step_px=env.task_spec.max_step_px,
+    )  # fmt: skip
+
+
+def evaluate_controller(
+    task: str, make: Controller, seeds: list[int], *, actions: int, stop_on_success: bool = True
+) -> dict:
+    """Each held-out episode with a fresh controller from ``make(env, i)``.
+
+    Returns:
+        Per episode: ``success_action`` (-1: never), ``final_error_px2``, ``threshold_px2``
+        (the episode's success threshold), ``floor_px2`` and ``errors`` (the error before
+        the first action and after each, px²).
+    """
+    import tissuerl
+    from tissuerl.training import control
+    from tissuerl.training.loops import episode_threshold
+
+    env = tissuerl.make(task)
+    out = {k: [] for k in ("success_action", "final_error_px2", "threshold_px2", "floor_px2")}
+    out["errors"] = []
+    for i, seed in enumerate(seeds):
+        planner, learner = make(env, i)
+        env.set_seed(seed)
+        r = control(
+            env, planner, max_actions=actions, learner=learner, stop_on_success=stop_on_success
+        )
+        out["success_action"].append(int(r.success_action))
+        out["final_error_px2"].append(float(r.final_error))
+        out["threshold_px2"].append(float(episode_threshold(env)))
+        out["floor_px2"].append(float(env.target_floor_px2))
+        out["errors"].append([round(float(e), 3) for e in r.errors.reshape(-1)])
+    env.close()
+    out["target_seeds"] = list(seeds)
+    return out
+
+
+# -- the modes ----------------------------------------------------------------------------------
+def _none(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
+    """No model: the planner is model-free (the Jacobian servo)."""
+    controllers = {}
+    for suffix, _, step in cell.method.evaluations():
+        controllers[suffix] = lambda env, i, step=step: (
+            make_method_planner(cell.method, None, env, cell.seed + i, step),
+            None,
+        )
+    return controllers, {}
+
+
+def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
+    """The paper's Algorithm 2: pretrain on scripted demonstrations, learn online per target."""
+    import tissuerl
+    from tissuerl.data import make_buffer
+    from tissuerl.demos import load_demonstrations, record_scripted_demos
+    from tissuerl.envs import task_entry
+    from tissuerl.training import LfDConfig
+    from tissuerl.training.experiments import pretrained_lfd
+
+    m, seed = cell.method, cell.seed
+    paths = record_scripted_demos(
+        work / "demos", num_demos=m.demos, seed=seed, config=task_entry(cell.task).demo_config()
+    )
+    buffer = make_buffer(100_000, seed=seed)
+    summary = load_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
+    env = tissuerl.make(cell.task, obs_source="state")
+    config = LfDConfig(pretrain_steps=m.pretrain_steps, seed=seed)
+    pretrained = pretrained_lfd(buffer[: len(buffer)], env.num_points, env.num_arms, config)
+    env.close()
+
+    def controller(step):
+        def make(env, i):
+            learner = copy.deepcopy(pretrained)
+            planner = make_method_planner(m, learner.model, env, seed + i, step)
+            return planner, learner if m.online else None
+
+        return make
+
+    controllers = {suffix: controller(step) for suffix, _, step in m.evaluations()}
+    return controllers, {"demo_transitions": len(buffer), "demo_summary": str(summary)}
+
+
+def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
+    """The paper's Algorithm 1: explore for the budget, then plan with the fixed model."""
+    import tissuerl
+    from tissuerl.training import MBRLConfig
+    from tissuerl.training.builders import make_learner_parts
+    from tissuerl.training.experiments import explore_with_snapshots
+
+    m, seed = cell.method, cell.seed
+    env = tissuerl.make(cell.task, batch_size=[m.explore_envs], seed=seed)
+    config = MBRLConfig(exploration_actions=m.budget, warmup=min(200, m.budget), seed=seed)
+    mpc = {"num_candidates": m.candidates, "horizon": m.horizon}
+    learner, snapshots = explore_with_snapshots(env, config, fractions=m.snapshots, mpc=mpc)
+    env.close()
+
+    def controller(state, step):
+        def make(env, i):
+            model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed)
+            model.load_state_dict(state)
+            return make_method_planner(m, model, env, seed + i, step), None
+
+        return make
+
+    controllers = {
+        suffix: controller(snapshots[frac], step) for suffix, frac, step in m.evaluations()
+    }
+    return controllers, {"exploration_actions": learner.actions, "train_steps": learner.train_steps}
+
+
+def _idle(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
+    """Does nothing: a study of idle cells measures the runner's own overhead."""
+    return {}, {}
+
+
+MODES: dict[str, Mode] = {"none": _none, "lfd": _lfd, "rl": _rl, "idle": _idle}
+
+
+def register_mode(name: str, mode: Mode, *, overwrite: bool = False) -> Mode:
+    """Add a way of making controllers, for ``Method(mode=name)``.
+
+    The runner ships ``mode`` to its Ray workers with the cell; on a cluster, a mode from a
+    module of your own needs that module importable on every node (or defined in the script).
+    """
+    if name in MODES and not overwrite:
+        raise ValueError(f"a mode named {name!r} is registered already; pass overwrite=True")
+    MODES[name] = mode
+    return mode
+
+
+def run_cell(cell: Cell, mode: Mode | None = None) -> dict:
+    """Learn and evaluate ``cell`` here; never raises: a failure is returned as its record.
+
+    Returns:
+        ``{"key", "cell", "status": "ok" | "failed", "evaluations": {label: episodes},
+        "learning": info, "wall_s", "learn_s", "host", "pid"}``, plus ``"error"`` and
+        ``"traceback"`` where it failed.
+    """
+    import torch
+
+    torch.set_num_threads(1)  # one core per cell: the runner parallelises over cells
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    t0 = time.perf_counter()
+    out = {"key": cell.key, "cell": cell.spec(), "host": socket.gethostname(), "pid": os.getpid()}
+    try:
+        mode = mode or MODES[cell.method.mode]
+        with tempfile.TemporaryDirectory(prefix="tissuerl-cell-") as work:
+            controllers, info = mode(cell, Path(work))
+            out["learning"], out["learn_s"] = info, time.perf_counter() - t0
+            seeds = episode_seeds(cell.task, cell.target_seed, cell.targets) if controllers else []
+            out["evaluations"] = {
+                cell.label + suffix: evaluate_controller(
+                    cell.task,
+                    make,
+                    seeds,
+                    actions=cell.actions,
+                    stop_on_success=cell.stop_on_success,
+                )  # fmt: skip
+                for suffix, make in controllers.items()
+            }
+        out["status"] = "ok"
+    except Exception as exc:  # recorded, so that one bad cell does not stop the study
+        out.update(status="failed", error=f"{type(exc).__name__}: {exc}")
+        out["traceback"] = traceback.format_exc()
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def successes(episodes: dict) -> np.ndarray:
+    """Whether each episode of an evaluation succeeded."""
+    return np.asarray(episodes["success_action"]) >= 0
