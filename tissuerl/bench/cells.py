@@ -19,8 +19,6 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from tissuerl.bench.study import Cell, Method
 
 __all__ = [
@@ -117,12 +115,15 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     from tissuerl.demos import load_demonstrations, record_scripted_demos
     from tissuerl.envs import task_entry
     from tissuerl.training import LfDConfig
+    from tissuerl.training.builders import demo_files
     from tissuerl.training.experiments import pretrained_lfd
 
     m, seed = cell.method, cell.seed
-    paths = record_scripted_demos(
-        work / "demos", num_demos=m.demos, seed=seed, config=task_entry(cell.task).demo_config()
-    )
+    if m.demo_path is not None:
+        paths = demo_files(m.demo_path)
+    else:
+        config = task_entry(cell.task).demo_config()
+        paths = record_scripted_demos(work / "demos", num_demos=m.demos, seed=seed, config=config)
     buffer = make_buffer(100_000, seed=seed)
     summary = load_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
     env = tissuerl.make(cell.task, obs_source="state")
@@ -226,8 +227,3 @@ def run_cell(cell: Cell, mode: Mode | None = None) -> dict:
         out["traceback"] = traceback.format_exc()
     out["wall_s"] = time.perf_counter() - t0
     return out
-
-
-def successes(episodes: dict) -> np.ndarray:
-    """Whether each episode of an evaluation succeeded."""
-    return np.asarray(episodes["success_action"]) >= 0

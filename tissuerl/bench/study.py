@@ -66,7 +66,9 @@ class Method:
         budget: RL exploration actions.
         explore_envs: tissues explored side by side (RL).
         snapshots: fractions of the RL budget whose model is evaluated (one evaluation each).
-        demos: scripted demonstrations (LfD).
+        demos: scripted demonstrations (LfD), recorded in the cell.
+        demo_path: a demonstration file or directory (``*.mkv``, ``*.bag``) to learn from
+            instead of scripted ones (LfD); on a cluster, a path every node can read.
         pretrain_steps: LfD pretraining steps on the demonstrations.
         online: LfD learns online while it controls (the paper's Algorithm 2).
 
@@ -84,6 +86,7 @@ class Method:
     explore_envs: int = 5
     snapshots: tuple[float, ...] = (1.0,)
     demos: int = 3
+    demo_path: str | None = None
     pretrain_steps: int = 3000
     online: bool = True
 
