@@ -33,13 +33,11 @@ It prints one card per task and writes ``task_cards.json`` into ``--out``.
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 import importlib
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -51,6 +49,8 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 import tissuerl  # noqa: E402
+from tissuerl.bench import Cell, Method, run_cell  # noqa: E402
+from tissuerl.bench.cells import episode_seeds as bench_episode_seeds  # noqa: E402
 from tissuerl.envs import task_entry  # noqa: E402
 
 #: First seed of the held-out episodes (targets, starts, tissue parameters). Tests and tuning
@@ -176,104 +176,41 @@ def nonlinearity(name: str, s: CardSettings) -> dict:
 def episode_seeds(name: str, s: CardSettings) -> list[int]:
     """The first ``s.targets`` held-out episodes that do not start solved (below the success
     threshold before any action, which would count as a success of every method)."""
-    seeds, env = [], tissuerl.make(name, obs_source="state")
-    for seed in held_out(10 * s.targets + 50, offset=500):
-        env.set_seed(seed)
-        if float(env.reset()["error_px2"]) >= float(env.episode_success_px2):
-            seeds.append(seed)
-        if len(seeds) == s.targets:
-            break
-    env.close()
-    return seeds
+    return bench_episode_seeds(name, HELD_OUT_SEED + 500, s.targets)
 
 
-def run_episodes(name: str, s: CardSettings, make_controller, seeds: list[int]) -> dict:
-    """Each held-out episode with a fresh controller; ``make_controller(env, i)`` returns
-    ``(planner, learner or None)``."""
-    from tissuerl.training import control
-
-    env = tissuerl.make(name)
-    actions, finals, floors = [], [], []
-    for i, seed in enumerate(seeds):
-        planner, learner = make_controller(env, i)
-        env.set_seed(seed)
-        r = control(env, planner, max_actions=s.actions, learner=learner)
-        actions.append(int(r.success_action))
-        finals.append(float(r.final_error))
-        floors.append(float(env.target_floor_px2))
-    env.close()
-    ok = [k for k in actions if k >= 0]
+def method_card(name: str, s: CardSettings, method: Method, seeds: list[int]) -> dict:
+    """One method's success on the card's episodes: a study cell (``tissuerl.bench``) run
+    here, with the card's MPC settings."""
+    method = dataclasses.replace(method, candidates=s.candidates, horizon=s.horizon)
+    cell = Cell(name, "m", method, s.seed, s.targets, HELD_OUT_SEED + 500, s.actions, True)
+    out = run_cell(cell)
+    if out["status"] != "ok":
+        raise RuntimeError(f"{name}: {out['error']}\n{out['traceback']}")
+    ep = out["evaluations"]["m"]
+    assert ep["target_seeds"] == seeds, (ep["target_seeds"], seeds)
+    ok = [k for k in ep["success_action"] if k >= 0]
     return {
-        "success": len(ok) / len(actions),
-        "actions": actions,
-        "final_error_px2": finals,
-        "floor_px2": floors,
+        "success": len(ok) / len(seeds),
+        "actions": ep["success_action"],
+        "final_error_px2": ep["final_error_px2"],
+        "floor_px2": ep["floor_px2"],
         "median_actions_of_successes": float(np.median(ok)) if ok else None,
+        **out["learning"],
     }
 
 
-def planner(name: str, model, env, s: CardSettings, seed: int):
-    """A registered planner with the card's MPC settings and the env's bound and workspace."""
-    from tissuerl.training.builders import make_planner
-
-    return make_planner(
-        name, model, workspace_px=env.workspace_px, seed=seed, num_candidates=s.candidates,
-        horizon=s.horizon, max_step_px=env.task_spec.max_step_px,
-    )  # fmt: skip
-
-
 def jacobian(name: str, s: CardSettings, seeds: list[int]) -> dict:
-    def make(env, i):
-        return planner("jacobian", None, env, s, s.seed + i), None
-
-    return run_episodes(name, s, make, seeds)
+    return method_card(name, s, Method(mode="none", planner="jacobian"), seeds)
 
 
-def lfd(name: str, s: CardSettings, seeds: list[int], demo_dir: Path) -> dict:
-    from tissuerl.data import make_buffer
-    from tissuerl.demos import load_demonstrations, record_scripted_demos
-    from tissuerl.training import LfDConfig
-    from tissuerl.training.experiments import pretrained_lfd
-
-    entry = task_entry(name)
-    paths = record_scripted_demos(
-        demo_dir, num_demos=s.demos, seed=s.seed, config=entry.demo_config()
-    )
-    buffer = make_buffer(100_000, seed=s.seed)
-    summary = load_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
-    config = LfDConfig(pretrain_steps=s.pretrain_steps, seed=s.seed)
-    env = tissuerl.make(name, obs_source="state")
-    pretrained = pretrained_lfd(buffer[: len(buffer)], env.num_points, env.num_arms, config)
-    env.close()
-
-    def make(env, i):
-        learner = copy.deepcopy(pretrained)
-        return planner("random", learner.model, env, s, s.seed + i), learner
-
-    out = run_episodes(name, s, make, seeds)
-    out["demo_transitions"] = len(buffer)
-    out["demo_summary"] = str(summary)
-    return out
+def lfd(name: str, s: CardSettings, seeds: list[int]) -> dict:
+    method = Method(mode="lfd", demos=s.demos, pretrain_steps=s.pretrain_steps)
+    return method_card(name, s, method, seeds)
 
 
 def rl(name: str, s: CardSettings, seeds: list[int]) -> dict:
-    from tissuerl.training import MBRLConfig
-    from tissuerl.training.builders import make_learner_parts
-    from tissuerl.training.experiments import explore_with_snapshots
-
-    env = tissuerl.make(name, batch_size=[5], seed=s.seed)
-    config = MBRLConfig(exploration_actions=s.budget, warmup=min(200, s.budget), seed=s.seed)
-    mpc_kw = {"num_candidates": s.candidates, "horizon": s.horizon}
-    learner, _ = explore_with_snapshots(env, config, fractions=(1.0,), mpc=mpc_kw)
-    env.close()
-    state = learner.model.state_dict()
-
-    def make(env, i):
-        model, _ = make_learner_parts(env.num_points, env.num_arms, seed=s.seed)
-        model.load_state_dict(state)
-        return planner("random", model, env, s, s.seed + i), None
-
-    return run_episodes(name, s, make, seeds)
+    return method_card(name, s, Method(mode="rl", budget=s.budget, explore_envs=5), seeds)
 
 
 def speed(name: str, s: CardSettings) -> dict:
@@ -287,7 +224,7 @@ def speed(name: str, s: CardSettings) -> dict:
 
 
 # -- the card ---------------------------------------------------------------------------------
-def card(name: str, s: CardSettings, work: Path, picture: Path | None = None) -> dict:
+def card(name: str, s: CardSettings, picture: Path | None = None) -> dict:
     t0 = time.perf_counter()
     out = {"task": name, "description": task_entry(name).description}
     if picture is not None:
@@ -299,7 +236,7 @@ def card(name: str, s: CardSettings, work: Path, picture: Path | None = None) ->
         ("nonlinearity", lambda: nonlinearity(name, s)),
         ("speed", lambda: speed(name, s)),
         ("jacobian", lambda: jacobian(name, s, seeds)),
-        ("lfd", lambda: lfd(name, s, seeds, work / name / "demos")),
+        ("lfd", lambda: lfd(name, s, seeds)),
         ("rl", lambda: rl(name, s, seeds)),
     ):
         t = time.perf_counter()
@@ -448,13 +385,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
     torch.set_num_threads(1)
     args.out.mkdir(parents=True, exist_ok=True)
     cards = []
-    with tempfile.TemporaryDirectory() as work:
-        for name in names:
-            picture = None if args.docs is None else args.docs / "images" / "tasks" / f"{name}.png"
-            cards.append(card(name, s, Path(work), picture))
-            print_card(cards[-1])
-            result = {"settings": dataclasses.asdict(s), "cards": cards}
-            (args.out / "task_cards.json").write_text(json.dumps(result, indent=1))
+    for name in names:
+        picture = None if args.docs is None else args.docs / "images" / "tasks" / f"{name}.png"
+        cards.append(card(name, s, picture))
+        print_card(cards[-1])
+        result = {"settings": dataclasses.asdict(s), "cards": cards}
+        (args.out / "task_cards.json").write_text(json.dumps(result, indent=1))
     print("\n" + cards_table(cards))
     if args.docs is not None:
         write_docs(args.docs, cards, s)

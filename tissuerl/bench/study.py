@@ -62,7 +62,8 @@ class Method:
         candidates: MPC candidates N.
         horizon: MPC horizon H.
         steps: the step rules evaluated, each ``"variable"`` (the paper's 5 / 2 / 1 px
-            schedule) or a fixed step in pixels; more than one gives one evaluation each.
+            schedule), ``"robot"`` (8 / 4 px) or a fixed step in pixels; more than one gives
+            one evaluation each.
         budget: RL exploration actions.
         explore_envs: tissues explored side by side (RL).
         snapshots: fractions of the RL budget whose model is evaluated (one evaluation each).
@@ -91,13 +92,17 @@ class Method:
     online: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("steps", "snapshots"):  # lists from JSON or TOML
-            object.__setattr__(self, name, tuple(getattr(self, name)))
+        for name in ("steps", "snapshots"):  # lists from JSON or TOML, or one value
+            value = getattr(self, name)
+            value = tuple(value) if isinstance(value, list | tuple) else (value,)
+            object.__setattr__(self, name, value)
         if not self.steps or not self.snapshots:
             raise StudyConfigError("steps and snapshots need at least one entry each")
         for step in self.steps:
-            if step != "variable" and not (isinstance(step, int | float) and step > 0):
-                raise StudyConfigError(f"a step is 'variable' or pixels > 0, got {step!r}")
+            if step not in ("variable", "robot") and not (
+                isinstance(step, int | float) and step > 0
+            ):
+                raise StudyConfigError(f"a step is 'variable', 'robot' or pixels > 0, got {step!r}")
         if not all(0.0 < f <= 1.0 for f in self.snapshots):
             raise StudyConfigError(f"snapshots are fractions in (0, 1], got {self.snapshots}")
         positive = ("candidates", "horizon", "budget", "explore_envs", "demos")
@@ -262,6 +267,9 @@ class Study:
         for what, items in (("tasks", self.tasks), ("seeds", self.seeds)):
             if len(set(items)) != len(items):
                 raise StudyConfigError(f"{what} repeat: {items}")
+        keys = [c.key for c in self.cells()]
+        if len(set(keys)) != len(keys):  # labels that differ only in characters a file drops
+            raise StudyConfigError(f"method labels {list(self.methods)} give clashing file names")
 
     def cells(self) -> list[Cell]:
         """Every cell, task-major."""
