@@ -1,10 +1,18 @@
 """The paper's Fig. 7: a fully trained RL controller with step 2, step 5 and the variable step.
 
-Explores for the paper's budget (5,000 actions, epsilon-greedy, step 5), then runs the
-trained model's MPC (N = 5,000, H = 5) for ``--actions`` actions on ``--targets`` reachable
-targets with each step rule, without stopping at 50 px² so the steady state shows. Writes
-``fig7_step_size.png`` and ``fig7_step_size.csv`` (mean and per-target errors per action) into
-``--out``, and keeps the trained snapshots in ``--cache`` for ``fig8_lfd_vs_rl.py``.
+A study (``tissuerl.bench``) of one cell: task ``paper``, method ``RL`` (explore for
+``--budget`` actions, epsilon-greedy, step 5, then plan with the fixed model: MPC N =
+``--candidates``, H = ``--horizon``), evaluated with each step rule for ``--actions`` actions on
+``--targets`` held-out targets, without stopping at success so the steady state shows. Targets
+are the first ``--targets`` episodes from ``--target-seed`` on that do not start solved (the
+bench's rule), each run alone with planner seed ``--seed`` + i (before the study, they were
+every episode's target from those seeds, run as one batch).
+
+The cell's result goes to ``--study-dir`` (default ``runs/fig7``, ``cells/KEY.json``): the
+same command again reads it back instead of recomputing (a killed run resumes; a failed cell
+is retried), other settings need another ``--study-dir``. From it the script writes
+``fig7_step_size.png``, ``fig7_step_size.csv`` (mean and per-target errors per action) and
+``fig7_step_size.json`` (speed and steadiness per step rule, exploration time) into ``--out``.
 ``--budget``, ``--candidates`` and ``--horizon`` default to the paper's settings
 (``MBRLConfig``, ``SIM_MPC``); smaller values make a quick smoke run.
 
@@ -17,7 +25,7 @@ import argparse
 import csv
 import json
 import os
-import time
+import sys
 from pathlib import Path
 
 import torch
@@ -25,51 +33,6 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 STEPS = {"step 5": 5.0, "step 2": 2.0, "variable": "variable"}
-
-
-def trained_snapshots(
-    cache: Path,
-    *,
-    seed: int,
-    explore_envs: int,
-    budget: int,
-    progress: bool,
-    mpc: dict | None = None,
-):
-    """RL snapshots at fractions of the budget: from ``cache`` or by exploring now.
-
-    Args:
-        mpc: the exploring planner's ``num_candidates`` and ``horizon`` (default: ``SIM_MPC``).
-    """
-    from tissuerl.training.experiments import FRACTIONS, SIM_MPC
-
-    mpc = dict(SIM_MPC if mpc is None else mpc)
-    if cache.exists():
-        blob = torch.load(cache)
-        key = (blob["seed"], blob["budget"], tuple(blob["snapshots"]), blob.get("mpc", SIM_MPC))
-        if key == (seed, budget, FRACTIONS, mpc):  # caches made before "mpc" was kept: SIM_MPC
-            return blob
-    from tissuerl.envs import TissueEnv
-    from tissuerl.training import MBRLConfig
-    from tissuerl.training.experiments import explore_with_snapshots
-
-    t0 = time.perf_counter()
-    env = TissueEnv(batch_size=[explore_envs] if explore_envs > 1 else [], seed=seed)
-    config = MBRLConfig(exploration_actions=budget, seed=seed)
-    learner, snaps = explore_with_snapshots(env, config, mpc=mpc, progress=progress)
-    env.close()
-    blob = {
-        "seed": seed,
-        "budget": budget,
-        "mpc": mpc,
-        "snapshots": snaps,
-        "explore_s": time.perf_counter() - t0,
-        "explore_envs": explore_envs,
-        "train_steps": learner.train_steps,
-    }
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(blob, cache)
-    return blob
 
 
 def add_mpc_options(p: argparse.ArgumentParser) -> None:
@@ -90,12 +53,45 @@ def add_mpc_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_study_options(p: argparse.ArgumentParser, study_dir: str) -> None:
+    """``--study-dir``, ``--workers`` and ``--no-progress`` of a figure's study."""
+    p.add_argument(
+        "--study-dir",
+        type=Path,
+        default=Path(study_dir),
+        help="the study's results directory, resumed if it exists (default: %(default)s)",
+    )
+    p.add_argument("--workers", type=int, default=None, help="cells at once (default: cores)")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run_cells(study, args: argparse.Namespace) -> dict[str, dict]:
+    """Run (or resume) ``study`` in ``args.study_dir``; its cell results by method label.
+
+    Exits with the error of each failed cell, or where the directory holds other settings.
+    """
+    from tissuerl.bench import ResultsDirError, read_cells, run_study
+
+    try:
+        run = run_study(
+            study, args.study_dir, workers=args.workers, retry_failed=True,
+            progress=not args.no_progress,
+        )  # fmt: skip
+    except ResultsDirError as exc:
+        sys.exit(str(exc))
+    cells = read_cells(args.study_dir)
+    if run.failed:
+        sys.exit("\n".join(f"cell {k} failed: {cells[k].get('error')}" for k in run.failed))
+    return {cell.label: cells[cell.key] for cell in study.cells()}
+
+
 def main(argv: list[str] | None = None) -> dict:
-    from tissuerl.training import MBRLConfig
+    from tissuerl.bench import Method, Study
+    from tissuerl.training import MBRLConfig, plot_error_curves
+    from tissuerl.training.experiments import step_metrics
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, default=Path("runs/paper"))
-    p.add_argument("--cache", type=Path, default=None, help="RL snapshots (default --out)")
+    p.add_argument("--out", type=Path, default=Path("runs/paper"), help="figure outputs")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--budget",
@@ -108,31 +104,23 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--target-seed", type=int, default=2000)
     p.add_argument("--actions", type=int, default=150)
     add_mpc_options(p)
-    p.add_argument("--no-progress", action="store_true")
+    add_study_options(p, "runs/fig7")
     args = p.parse_args(argv)
-    torch.set_num_threads(1)
-    from tissuerl.envs import TissueEnv
-    from tissuerl.training import plot_error_curves
-    from tissuerl.training.builders import parse_step
-    from tissuerl.training.experiments import evaluate, reachable_targets, step_metrics
 
-    mpc = {"num_candidates": args.candidates, "horizon": args.horizon}
-    cache = args.cache or args.out / "rl_snapshots.pt"
-    blob = trained_snapshots(
-        cache, seed=args.seed, explore_envs=args.explore_envs, budget=args.budget,
-        progress=not args.no_progress, mpc=mpc,
+    method = Method(
+        mode="rl", steps=tuple(STEPS.values()), budget=args.budget,
+        explore_envs=args.explore_envs, candidates=args.candidates, horizon=args.horizon,
     )  # fmt: skip
-    env = TissueEnv(batch_size=[args.targets], seed=args.seed)
-    targets = reachable_targets(env, range(args.target_seed, args.target_seed + args.targets))
-    curves, metrics = {}, {}
-    for label, step in STEPS.items():
-        res = evaluate(
-            env, blob["snapshots"][1.0], targets, step_px=parse_step(step),
-            max_actions=args.actions, stop_on_success=False, mpc=mpc, seed=args.seed,
-        )  # fmt: skip
-        curves[label] = res.errors  # [T + 1, K]
-        metrics[label] = step_metrics(res.errors)
-    env.close()
+    study = Study(
+        tasks=("paper",), methods={"RL": method}, seeds=(args.seed,), targets=args.targets,
+        target_seed=args.target_seed, actions=args.actions, stop_on_success=False, name="fig7",
+    )  # fmt: skip
+    cell = run_cells(study, args)["RL"]
+    suffixes = [suffix for suffix, _, _ in method.evaluations()]  # in the order of STEPS
+    curves = {  # [T + 1, K]
+        label: torch.tensor(cell["evaluations"]["RL" + suffix]["errors"]).T
+        for label, suffix in zip(STEPS, suffixes, strict=True)
+    }
     args.out.mkdir(parents=True, exist_ok=True)
     plot_error_curves(
         {k: v.mean(1).numpy() for k, v in curves.items()},
@@ -147,7 +135,11 @@ def main(argv: list[str] | None = None) -> dict:
             row = [t, *[f"{float(v[t].mean()):.3f}" for v in curves.values()]]
             row += [f"{float(x):.3f}" for v in curves.values() for x in v[t]]
             w.writerow(row)
-    out = {"metrics": metrics, "explore_s": blob["explore_s"], "targets": args.targets}
+    out = {
+        "metrics": {k: step_metrics(v) for k, v in curves.items()},
+        "learn_s": cell["learn_s"],
+        "targets": args.targets,
+    }
     (args.out / "fig7_step_size.json").write_text(json.dumps(out, indent=2))
     print(json.dumps(out, indent=2))
     return out

@@ -1,14 +1,24 @@
-"""The paper's Fig. 8: LfD from three demonstrations against RL at 20-100 % of exploration.
+"""The paper's Fig. 8: LfD from three demonstrations against RL at 4-100 % of exploration.
 
-RL snapshots come from ``fig7_step_size.py``'s cache (or are made now). Each controller acts
-optimally (no exploration; RL's model stays fixed, as the paper's "applied its learned
-dynamics at each stage"; LfD learns online, its Algorithm 2) with the paper's simulation MPC
-(N = 5,000, H = 5, variable step) on ``--targets`` reachable targets that differ from the
-demonstrations', for at most ``--actions`` actions, stopping below 50 px². Writes
-``fig8_lfd_vs_rl.png``, ``fig8_lfd_vs_rl.csv`` (median error per action) and
-``fig8_lfd_vs_rl.json`` (successes and actions per controller) into ``--out``.
-``--budget``, ``--pretrain-steps``, ``--candidates`` and ``--horizon`` default to the paper's
-settings (``MBRLConfig``, ``LfDConfig``, ``SIM_MPC``); smaller values make a quick smoke run.
+A study (``tissuerl.bench``) of two cells on task ``paper``, run side by side: ``LfD (N
+demos)`` (pretrain on ``--num-demos`` scripted demonstrations, or on ``--demos``, then learn
+online on each target: the paper's Algorithm 2) and ``RL`` (explore for ``--budget`` actions,
+keeping the model at ``FRACTIONS`` of the budget; each snapshot plans with its model fixed, as
+the paper's "applied its learned dynamics at each stage"). Each controller acts optimally
+with the paper's simulation MPC (N = 5,000, H = 5, variable step) for at most ``--actions``
+actions, stopping below 50 px², on ``--targets`` held-out targets: the first episodes from
+``--target-seed`` on that do not start solved (the bench's rule), each run alone with planner
+seed ``--seed`` + i (before the study, RL ran them as one batch).
+
+The cells' results go to ``--study-dir`` (default ``runs/fig8``, ``cells/KEY.json``): the
+same command again reads them back instead of recomputing (a killed run resumes; a failed cell
+is retried), other settings need another ``--study-dir``. This script explores its own RL (it
+no longer reads ``fig7_step_size.py``'s) and records its demonstrations inside the LfD cell.
+From the cells it writes ``fig8_lfd_vs_rl.png``, ``fig8_lfd_vs_rl.csv`` (median error per
+action) and ``fig8_lfd_vs_rl.json`` (successes, actions and cell time per controller) into
+``--out``. ``--budget``, ``--pretrain-steps``, ``--candidates`` and ``--horizon`` default to
+the paper's settings (``MBRLConfig``, ``LfDConfig``, ``SIM_MPC``); smaller values make a quick
+smoke run.
 
     python examples/fig8_lfd_vs_rl.py --out docs/images
 """
@@ -29,17 +39,18 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
-def padded(errors: list[torch.Tensor], length: int) -> torch.Tensor:
+def padded(errors: list[list[float]], length: int) -> torch.Tensor:
     """Error curves ``[T_i + 1]`` padded with their last value to ``[length + 1, K]``."""
     out = torch.empty(length + 1, len(errors))
     for k, e in enumerate(errors):
-        e = e.reshape(-1)
+        e = torch.as_tensor(e).reshape(-1)
         out[: len(e), k] = e[: length + 1]
         out[len(e) :, k] = e[-1]
     return out
 
 
 def outcome(success_action: torch.Tensor, max_actions: int) -> dict:
+    """Successes, episodes, mean actions (``max_actions`` for a failure) and each episode's."""
     s = success_action.reshape(-1)
     ok = s >= 0
     return {
@@ -50,31 +61,16 @@ def outcome(success_action: torch.Tensor, max_actions: int) -> dict:
     }
 
 
-def demo_transitions(out: Path, demos: Path | None, seed: int, num_demos: int):
-    from tissuerl.data import make_buffer
-    from tissuerl.demos import load_demonstrations, record_scripted_demos
-    from tissuerl.training.builders import demo_files
-
-    if demos is None:
-        demos = out / "demos"
-        paths = sorted(demos.glob("*.mkv")) if demos.exists() else []
-        if len(paths) != num_demos:
-            paths = record_scripted_demos(demos, num_demos=num_demos, seed=seed)
-    else:
-        paths = demo_files(demos)
-    buffer = make_buffer(100_000, seed=seed)
-    summary = load_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
-    return buffer[: len(buffer)], summary, paths
-
-
 def main(argv: list[str] | None = None) -> dict:
-    from fig7_step_size import add_mpc_options, trained_snapshots
+    from fig7_step_size import add_mpc_options, add_study_options, run_cells
 
-    from tissuerl.training import LfDConfig, MBRLConfig
+    from tissuerl.bench import Method, Study
+    from tissuerl.training import LfDConfig, MBRLConfig, plot_error_curves
+    from tissuerl.training.builders import demo_files
+    from tissuerl.training.experiments import FRACTIONS
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", type=Path, default=Path("runs/paper"))
-    p.add_argument("--cache", type=Path, default=None)
+    p.add_argument("--out", type=Path, default=Path("runs/paper"), help="figure outputs")
     p.add_argument("--demos", type=Path, default=None, help="demonstrations (default: scripted)")
     p.add_argument("--num-demos", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
@@ -95,48 +91,39 @@ def main(argv: list[str] | None = None) -> dict:
         help="LfD pretraining steps on the demonstrations (default: %(default)s)",
     )
     add_mpc_options(p)
-    p.add_argument("--no-progress", action="store_true")
+    add_study_options(p, "runs/fig8")
     args = p.parse_args(argv)
-    torch.set_num_threads(1)
-    from tissuerl.envs import TissueEnv
-    from tissuerl.training import plot_error_curves
-    from tissuerl.training.experiments import (
-        evaluate,
-        evaluate_lfd,
-        pretrained_lfd,
-        reachable_targets,
-    )
 
     t0 = time.perf_counter()
-    mpc = {"num_candidates": args.candidates, "horizon": args.horizon}
-    blob = trained_snapshots(
-        args.cache or args.out / "rl_snapshots.pt", seed=args.seed,
-        explore_envs=args.explore_envs, budget=args.budget, progress=not args.no_progress,
-        mpc=mpc,
+    mpc = {"candidates": args.candidates, "horizon": args.horizon}
+    # absolute: the cell runs in a Ray worker
+    demo_path = None if args.demos is None else str(args.demos.resolve())
+    try:
+        num_demos = args.num_demos if demo_path is None else len(demo_files(demo_path))
+    except OSError as exc:
+        p.error(f"--demos: {exc}")
+    lfd_label = f"LfD ({num_demos} demos)"
+    methods = {
+        lfd_label: Method(
+            mode="lfd", demos=args.num_demos, pretrain_steps=args.pretrain_steps,
+            demo_path=demo_path, **mpc,
+        ),
+        "RL": Method(
+            mode="rl", snapshots=FRACTIONS, budget=args.budget, explore_envs=args.explore_envs,
+            **mpc,
+        ),
+    }  # fmt: skip
+    study = Study(
+        tasks=("paper",), methods=methods, seeds=(args.seed,), targets=args.targets,
+        target_seed=args.target_seed, actions=args.actions, stop_on_success=True, name="fig8",
     )  # fmt: skip
-    demos, demo_summary, paths = demo_transitions(args.out, args.demos, args.seed, args.num_demos)
-    env = TissueEnv(seed=args.seed)
-    seeds = range(args.target_seed, args.target_seed + args.targets)
-    targets = reachable_targets(env, seeds)
-    config = LfDConfig(seed=args.seed, pretrain_steps=args.pretrain_steps)
-    t_lfd = time.perf_counter()
-    learner = pretrained_lfd(demos, env.num_points, env.num_arms, config)
-    lfd = evaluate_lfd(env, learner, targets, config, max_actions=args.actions, mpc=mpc)
-    lfd_s = time.perf_counter() - t_lfd
-    env.close()
-    lfd_label = f"LfD ({len(paths)} demos)"
-    curves = {lfd_label: padded([r.errors for r in lfd], args.actions)}
-    results = {
-        lfd_label: outcome(torch.cat([r.success_action.reshape(1) for r in lfd]), args.actions)
-        | {"wall_s": lfd_s}  # fmt: skip
-    }
-    benv = TissueEnv(batch_size=[args.targets], seed=args.seed)
-    for frac in sorted(blob["snapshots"]):
-        label = f"RL {round(frac * 100)} %"
-        res = evaluate(benv, blob["snapshots"][frac], targets, max_actions=args.actions, mpc=mpc)
-        curves[label] = padded(list(res.errors.T), args.actions)
-        results[label] = outcome(res.success_action, args.actions)
-    benv.close()
+    cells = run_cells(study, args)
+    curves, results = {}, {}
+    for cell in cells.values():  # LfD, then RL 4 %, ..., RL 100 %
+        for label, episodes in cell["evaluations"].items():
+            curves[label] = padded(episodes["errors"], args.actions)
+            success = torch.tensor(episodes["success_action"])
+            results[label] = outcome(success, args.actions) | {"wall_s": cell["wall_s"]}
     args.out.mkdir(parents=True, exist_ok=True)
     plot_error_curves(
         {k: v.median(1).values.numpy() for k, v in curves.items()},
@@ -148,11 +135,12 @@ def main(argv: list[str] | None = None) -> dict:
         w.writerow(["action", *[f"{k} median" for k in curves]])
         for t in range(args.actions + 1):
             w.writerow([t, *[f"{float(v[t].median()):.3f}" for v in curves.values()]])
+    lfd = cells[lfd_label]
     out = {
         "results": results,
-        "demo_transitions": int(demos.batch_size[0]),
-        "demo_summary": str(demo_summary),
-        "target_seeds": list(seeds),
+        "demo_transitions": lfd["learning"]["demo_transitions"],
+        "demo_summary": lfd["learning"]["demo_summary"],
+        "target_seeds": lfd["evaluations"][lfd_label]["target_seeds"],
         "wall_s": time.perf_counter() - t0,
     }
     (args.out / "fig8_lfd_vs_rl.json").write_text(json.dumps(out, indent=2))

@@ -14,7 +14,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 from tissuerl.training.experiments import FRACTIONS
 
@@ -68,10 +67,16 @@ def read_table(path: Path, rows: int) -> tuple[list[str], list[list[float]]]:
     return header, values
 
 
+def cell_files(study_dir: Path) -> dict[str, bytes]:
+    """The cell results of a study directory, as bytes."""
+    return {p.name: p.read_bytes() for p in sorted((study_dir / "cells").glob("*.json"))}
+
+
 def test_fig7_step_size(tmp_path):
-    out = tmp_path / "out"
+    out, study = tmp_path / "out", tmp_path / "study"
     args = ["--budget", "60", "--explore-envs", "2", "--targets", "2", "--actions", "3"]
-    stdout = run("examples/fig7_step_size.py", [*args, *TINY_MPC, "--out", str(out)], tmp_path)
+    args += [*TINY_MPC, "--out", str(out), "--study-dir", str(study), "--workers", "2"]
+    stdout = run("examples/fig7_step_size.py", args, tmp_path)
     labels = ["step 5", "step 2", "variable"]
     check_png(out / "fig7_step_size.png")
     header, _ = read_table(out / "fig7_step_size.csv", rows=4)
@@ -79,19 +84,23 @@ def test_fig7_step_size(tmp_path):
     summary = json.loads((out / "fig7_step_size.json").read_text())
     assert summary == printed_json(stdout)
     assert set(summary["metrics"]) == set(labels) and summary["targets"] == 2
+    assert summary["learn_s"] > 0
     for m in summary["metrics"].values():
         assert set(m) == {"actions_to_150", "steady_mean_px2", "steady_std_px2"}
         assert all(math.isfinite(x) and x >= 0 for x in m.values())
-    cache = torch.load(out / "rl_snapshots.pt")  # what fig8_lfd_vs_rl.py reads
-    assert tuple(cache["snapshots"]) == FRACTIONS and cache["budget"] == 60
-    assert cache["mpc"] == {"num_candidates": 100, "horizon": 2}
+    cells = cell_files(study)
+    assert list(cells) == ["paper__RL__seed0.json"]
+    # resumed: the cell is read back, not recomputed, and the outputs are the same
+    assert printed_json(run("examples/fig7_step_size.py", args, tmp_path)) == summary
+    assert cell_files(study) == cells
 
 
 def test_fig8_lfd_vs_rl(tmp_path):
-    out = tmp_path / "out"
+    out, study = tmp_path / "out", tmp_path / "study"
     args = ["--budget", "60", "--explore-envs", "1", "--targets", "2", "--actions", "3"]
     args += ["--num-demos", "1", "--pretrain-steps", "20"]
-    stdout = run("examples/fig8_lfd_vs_rl.py", [*args, *TINY_MPC, "--out", str(out)], tmp_path)
+    args += [*TINY_MPC, "--out", str(out), "--study-dir", str(study), "--workers", "2"]
+    stdout = run("examples/fig8_lfd_vs_rl.py", args, tmp_path)
     labels = ["LfD (1 demos)", *[f"RL {round(f * 100)} %" for f in FRACTIONS]]
     check_png(out / "fig8_lfd_vs_rl.png")
     header, _ = read_table(out / "fig8_lfd_vs_rl.csv", rows=4)
@@ -101,10 +110,14 @@ def test_fig8_lfd_vs_rl(tmp_path):
     assert list(summary["results"]) == labels
     for r in summary["results"].values():
         assert r["of"] == 2 and 0 <= r["successes"] <= 2 and len(r["actions"]) == 2
-        assert 0 < r["mean_actions"] <= 3
-    assert summary["demo_transitions"] > 0 and summary["target_seeds"] == [100, 101]
-    assert len(list((out / "demos").glob("*.mkv"))) == 1
-    assert (out / "rl_snapshots.pt").exists()
+        assert 0 < r["mean_actions"] <= 3 and r["wall_s"] > 0
+    seeds = summary["target_seeds"]
+    assert summary["demo_transitions"] > 0 and len(seeds) == 2 and 100 <= seeds[0] < seeds[1]
+    cells = cell_files(study)
+    assert len(cells) == 2
+    # resumed: the cells are read back, not recomputed
+    again = printed_json(run("examples/fig8_lfd_vs_rl.py", args, tmp_path))
+    assert again["results"] == summary["results"] and cell_files(study) == cells
 
 
 def test_bench_env(tmp_path):
