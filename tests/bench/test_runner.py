@@ -67,8 +67,9 @@ def test_a_failing_cell_is_recorded_and_the_study_goes_on(tmp_path, local_ray, e
 
     again = run_study(study, tmp_path, progress=False)
     assert again.computed == [] and len(again.skipped) == 3
+    assert again.failed == ["paper__x__seed1"]  # kept, and still said
     retried = run_study(study, tmp_path, progress=False, retry_failed=True)
-    assert retried.computed == ["paper__x__seed1"]
+    assert retried.computed == ["paper__x__seed1"] and retried.failed == ["paper__x__seed1"]
 
 
 def test_a_results_dir_of_another_study_is_refused(tmp_path, local_ray):

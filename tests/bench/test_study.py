@@ -48,13 +48,14 @@ def test_evaluations_one_per_snapshot_and_step():
     snapshots (they have no exploration budget to take fractions of)."""
     m = Method(mode="rl", snapshots=(0.2, 1.0), steps=(5.0, "variable"))
     assert [s for s, _, _ in m.evaluations()] == [
-        " 20 %, step 5.0",
-        " 20 %, step variable",
-        " 100 %, step 5.0",
-        " 100 %, step variable",
+        " 20 %, step 5",
+        " 20 %, variable",
+        " 100 %, step 5",
+        " 100 %, variable",
     ]
     assert [f for _, f, _ in m.evaluations()] == [0.2, 0.2, 1.0, 1.0]
     assert Method(mode="lfd", snapshots=(0.2, 1.0)).evaluations() == [("", 1.0, "variable")]
+    assert [s for s, _, _ in Method(steps=(2, "robot")).evaluations()] == [" step 2", " robot"]
 
 
 def test_cells_are_the_grid_task_major():

@@ -39,7 +39,13 @@ class ResultsDirError(RuntimeError):
 
 @dataclass
 class StudyRun:
-    """What one :func:`run_study` call did (cell keys)."""
+    """What one :func:`run_study` call did (cell keys).
+
+    Attributes:
+        computed: the cells this run computed.
+        skipped: the cells kept from earlier runs.
+        failed: every cell of the study whose record is a failure, this run's or kept.
+    """
 
     run_id: str
     computed: list[str] = field(default_factory=list)
@@ -98,9 +104,10 @@ def validate(study: Study) -> None:
             )
 
 
-def _todo(study: Study, out: Path, retry_failed: bool) -> tuple[list[Cell], list[str]]:
+def _todo(study: Study, out: Path, retry_failed: bool) -> tuple[list[Cell], list[str], list[str]]:
+    """The cells to run, the keys kept, and the kept keys that are failures."""
     done = read_cells(out)
-    todo, skipped = [], []
+    todo, skipped, failed = [], [], []
     for cell in study.cells():
         old = done.get(cell.key)
         if old is not None and old["cell"] != cell.spec():
@@ -112,7 +119,9 @@ def _todo(study: Study, out: Path, retry_failed: bool) -> tuple[list[Cell], list
             todo.append(cell)
         else:
             skipped.append(cell.key)
-    return todo, skipped
+            if old["status"] != "ok":
+                failed.append(cell.key)
+    return todo, skipped, failed
 
 
 def _ray_init(address: str | None, workers: int | None) -> bool:
@@ -176,16 +185,18 @@ def run_study(
     validate(study)
     out = Path(out)
     (out / "cells").mkdir(parents=True, exist_ok=True)
-    todo, skipped = _todo(study, out, retry_failed)
-    run = StudyRun(uuid.uuid4().hex[:12], skipped=skipped)
+    todo, skipped, failed = _todo(study, out, retry_failed)
+    run = StudyRun(uuid.uuid4().hex[:12], skipped=skipped, failed=failed)
     write_json(out / "study.json", study.to_dict())
-    started = _ray_init(address, workers)
     entry = {
         "run": run.run_id, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "versions": versions(), "address": address, "argv": sys.argv, "todo": [c.key for c in todo],
     }  # fmt: skip
     with open(out / "runs.jsonl", "a") as f:
         f.write(json.dumps(entry) + "\n")
+    if not todo:  # nothing to do: do not start Ray
+        return run
+    started = _ray_init(address, workers)
 
     # Ray retries a task whose worker died (a node lost); a cell's own exceptions are caught
     # inside run_cell and recorded instead.

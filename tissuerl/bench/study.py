@@ -118,7 +118,8 @@ class Method:
         for frac in snaps:
             for step in self.steps:
                 parts = [f"{round(frac * 100)} %"] if len(snaps) > 1 else []
-                parts += [f"step {step}"] if len(self.steps) > 1 else []
+                if len(self.steps) > 1:
+                    parts.append(f"step {step:g}" if isinstance(step, int | float) else step)
                 out.append((" " + ", ".join(parts) if parts else "", frac, step))
         return out
 
