@@ -1,8 +1,9 @@
 """How well ``tissuerl.bench`` uses Ray: speed-up with workers, per-cell overhead, driver memory.
 
-1. **Speed-up.** The same grid of real cells (two tasks x four seeds, small RL runs) with a
-   local Ray of 1 and of 2 workers, each started afresh (worker start-up included). On
-   this 2-core machine 2 workers should be at least 1.7x faster.
+1. **Speed-up.** The same grid of real cells (three tasks x four seeds, small RL runs) on a
+   local Ray of 1 and of 2 workers, each started afresh: the cells' wall time (worker
+   start-up included) and, apart, Ray's own start. On this 2-core machine 2 workers should
+   be at least 1.7x faster.
 2. **Overhead.** A study of cells that do nothing (``Method(mode="idle")``) on one warm
    worker: wall time per cell is what Ray and the runner add to every cell (bar: 1 s).
 3. **Driver memory.** A study of 200 cells, each returning about 25 kB of results, driven
@@ -37,21 +38,34 @@ def grid(quick: bool) -> Study:
     if quick:
         spec = "rl:budget=60,candidates=100,horizon=2,explore_envs=1"
     label, method = parse_method(spec)
-    seeds = tuple(range(2 if quick else 4))
+    seeds = tuple(range(1 if quick else 4))
     targets, actions = (2, 6) if quick else (3, 20)
-    return Study(("paper", "surface"), {label: method}, seeds, targets, actions=actions)
+    tasks = ("paper", "surface") if quick else ("paper", "surface", "viscoelastic")  # 2 / 12 cells
+    return Study(tasks, {label: method}, seeds, targets, actions=actions, name="speed-up")
 
 
 def speed_up(quick: bool) -> dict:
-    walls = {}
+    """Wall time of the grid on a fresh local Ray of 1 and of 2 workers: Ray's own start
+    (``ray.init``) apart, then the cells (worker start-up included)."""
+    out = {}
     for workers in (1, 2):
-        with tempfile.TemporaryDirectory() as out:
-            t0 = time.perf_counter()
-            run = run_study(grid(quick), out, workers=workers, progress=False)
-            walls[workers] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        start = time.perf_counter() - t0
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                run = run_study(grid(quick), tmp, progress=False)
+                cells = time.perf_counter() - t0
+        finally:
+            ray.shutdown()
         assert not run.failed, run.failed
-        print(f"  {workers} worker(s): {len(run.computed)} cells in {walls[workers]:.1f} s")
-    return {"wall_s": walls, "speed_up": walls[1] / walls[2]}
+        out[workers] = {"ray_start_s": start, "cells_s": cells}
+        print(f"  {workers} worker(s): Ray started in {start:.1f} s, "
+              f"{len(run.computed)} cells in {cells:.1f} s")  # fmt: skip
+    out["speed_up"] = out[1]["cells_s"] / out[2]["cells_s"]
+    out["speed_up_with_start"] = sum(out[1].values()) / sum(out[2].values())
+    return out
 
 
 def overhead(cells: int) -> float:
@@ -106,10 +120,13 @@ def main(argv: list[str] | None = None) -> dict:
         return {}
     print(f"speed-up: {len(grid(args.quick).cells())} cells with 1 and with 2 local workers")
     s = speed_up(args.quick)
-    print(f"  2 workers are {s['speed_up']:.2f}x faster than 1 (bar: >= 1.7x on 2 cores)")
-    per_cell = overhead(10 if args.quick else 50)
+    print(
+        f"  2 workers are {s['speed_up']:.2f}x faster than 1 (bar: >= 1.7x on 2 cores); "
+        f"{s['speed_up_with_start']:.2f}x counting Ray's start"
+    )
+    per_cell = overhead(5 if args.quick else 50)
     print(f"overhead: {per_cell * 1000:.0f} ms per idle cell on a warm worker (bar: <= 1 s)")
-    m = memory(20 if args.quick else 200)
+    m = memory(10 if args.quick else 200)
     print(
         f"memory: {m['cells']} cells ({m['results_mib']:.1f} MiB of results) in "
         f"{m['wall_s']:.0f} s, driver peak RSS {m['peak_rss_mib']:.0f} MiB (bar: < 1024)"

@@ -130,6 +130,16 @@ def test_bench_env(tmp_path):
     figure(r"batched speed-up\s+:\s+NUMBERx", stdout)
 
 
+def test_bench_study(tmp_path):
+    stdout = run("benchmarks/bench_study.py", ["--quick"], tmp_path)
+    for workers in (1, 2):
+        figure(rf"{workers} worker\(s\): Ray started in NUMBER s, 2 cells in NUMBER s", stdout)
+    figure(r"2 workers are NUMBERx faster", stdout)
+    figure(r"overhead: NUMBER ms per idle cell", stdout)
+    peak = figure(r"memory: 10 cells .* driver peak RSS NUMBER MiB", stdout)
+    assert peak < 1024
+
+
 def test_bench_planners(tmp_path):
     args = ["--threads", "1", "--repeats", "1", "--torchrl-repeats", "1"]
     stdout = run("benchmarks/bench_planners.py", args, tmp_path)

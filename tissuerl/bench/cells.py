@@ -151,7 +151,8 @@ def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     from tissuerl.training.experiments import explore_with_snapshots
 
     m, seed = cell.method, cell.seed
-    env = tissuerl.make(cell.task, batch_size=[m.explore_envs], seed=seed)
+    # one thread: a cell has one CPU, the runner parallelises over cells
+    env = tissuerl.make(cell.task, batch_size=[m.explore_envs], seed=seed, num_threads=1)
     config = MBRLConfig(exploration_actions=m.budget, warmup=min(200, m.budget), seed=seed)
     mpc = {"num_candidates": m.candidates, "horizon": m.horizon}
     learner, snapshots = explore_with_snapshots(env, config, fractions=m.snapshots, mpc=mpc)
