@@ -34,14 +34,13 @@ from tissuerl.bench import Method, Study, parse_method, register_mode, run_study
 
 
 def grid(quick: bool) -> Study:
-    spec = "rl:budget=300,candidates=1000,horizon=3,explore_envs=2"
+    """Twelve small RL cells (three tasks x four seeds); ``quick``: two servo cells."""
     if quick:
-        spec = "rl:budget=60,candidates=100,horizon=2,explore_envs=1"
-    label, method = parse_method(spec)
-    seeds = tuple(range(1 if quick else 4))
-    targets, actions = (2, 6) if quick else (3, 20)
-    tasks = ("paper", "surface") if quick else ("paper", "surface", "viscoelastic")  # 2 / 12 cells
-    return Study(tasks, {label: method}, seeds, targets, actions=actions, name="speed-up")
+        servo = Method(mode="none", planner="jacobian")
+        return Study(("paper", "surface"), {"jacobian": servo}, targets=1, actions=2)
+    label, method = parse_method("rl:budget=300,candidates=1000,horizon=3,explore_envs=2")
+    tasks = ("paper", "surface", "viscoelastic")
+    return Study(tasks, {label: method}, seeds=(0, 1, 2, 3), targets=3, actions=20)
 
 
 def speed_up(quick: bool) -> dict:

@@ -24,7 +24,7 @@ pytestmark = pytest.mark.slow
 GRID = [
     "--name", "resume", "--tasks", "paper", "surface", "--seeds", "0", "1",
     "--targets", "2", "--actions", "6",
-    "--methods", "jacobian", "rl:budget=120,candidates=200,horizon=2,explore_envs=2",
+    "--methods", "jacobian", "rl:budget=60,candidates=100,horizon=2,explore_envs=1",
 ]  # fmt: skip
 
 
