@@ -58,6 +58,7 @@ def test_killed_study_resumes_without_recomputing_and_reports_the_same(tmp_path)
     killed, whole = tmp_path / "killed", tmp_path / "whole"
     cluster = start_cluster()
     try:
+        uninterrupted = driver(whole, cluster.address)  # beside it, on the same cluster
         proc = driver(killed, cluster.address)
         deadline = time.monotonic() + 300
         while len(list((killed / "cells").glob("*.json"))) < 3:
@@ -66,6 +67,8 @@ def test_killed_study_resumes_without_recomputing_and_reports_the_same(tmp_path)
             time.sleep(0.2)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
+        log = uninterrupted.communicate(timeout=600)[0].decode()
+        assert uninterrupted.returncode == 0, log
     finally:
         cluster.shutdown()
     before = digests(killed)
@@ -73,10 +76,9 @@ def test_killed_study_resumes_without_recomputing_and_reports_the_same(tmp_path)
 
     cluster = start_cluster()  # a fresh cluster: nothing survives but the results directory
     try:
-        for out in (killed, whole):
-            proc = driver(out, cluster.address)
-            log = proc.communicate(timeout=600)[0].decode()
-            assert proc.returncode == 0, log
+        proc = driver(killed, cluster.address)
+        log = proc.communicate(timeout=600)[0].decode()
+        assert proc.returncode == 0, log
     finally:
         cluster.shutdown()
 
