@@ -160,3 +160,31 @@ def test_cli_lists_and_refuses_bad_input(tmp_path, capsys):
 
 def test_docs_examples_run():
     assert doctest.testmod(tissuerl.bench.study).failed == 0
+
+
+def test_ctrl_c_stops_the_study_and_keeps_the_finished_cells(tmp_path):
+    """Ctrl-C ends a local study at once with a line on how to go on (exit 130, no
+    traceback), keeps every finished cell whole and leaves no half-written file (resuming
+    is the cluster test's)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "s"
+    cmd = [sys.executable, "-m", "tissuerl.bench.cli", "run", "--tasks", "paper", "surface",
+           "--methods", "jacobian", "--seeds", "0", "1", "2", "--targets", "2", "--actions", "4",
+           "--out", str(out), "--no-progress", "--workers", "1"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not list((out / "cells").glob("*.json")):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "run the same command again" in err and "Traceback" not in err
+    kept = {p.name: p.read_bytes() for p in (out / "cells").iterdir()}
+    assert kept and all(not name.startswith(".") for name in kept)  # no temporary files
+    assert len(kept) < 6
+    assert all(json.loads(data)["status"] == "ok" for data in kept.values())

@@ -52,10 +52,16 @@ def _run(args: argparse.Namespace) -> int:
     from tissuerl.bench.runner import run_study
 
     study = _study(args)
-    run = run_study(
-        study, args.out, address=args.address, workers=args.workers,
-        retry_failed=args.retry_failed, progress=not args.no_progress,
-    )  # fmt: skip
+    try:
+        run = run_study(
+            study, args.out, address=args.address, workers=args.workers,
+            retry_failed=args.retry_failed, progress=not args.no_progress,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        done = len(list((args.out / "cells").glob("*.json")))
+        print(f"\ninterrupted: {done} of {len(study.cells())} cells are in {args.out}; "
+              "run the same command again to go on", file=sys.stderr)  # fmt: skip
+        return 130
     print(
         f"{len(run.computed)} cell(s) computed, {len(run.skipped)} kept from earlier runs, "
         f"{len(run.failed)} failed; results in {args.out}",
