@@ -49,6 +49,7 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 
 import tissuerl  # noqa: E402
+from tissuerl.bench import HELD_OUT_SEED as EPISODE_SEED  # noqa: E402
 from tissuerl.bench import Cell, Method, run_cell  # noqa: E402
 from tissuerl.bench.cells import episode_seeds as bench_episode_seeds  # noqa: E402
 from tissuerl.envs import task_entry  # noqa: E402
@@ -56,6 +57,8 @@ from tissuerl.envs import task_entry  # noqa: E402
 #: First seed of the held-out episodes (targets, starts, tissue parameters). Tests and tuning
 #: use other seeds (tests: below 5,000; tuning: 5,000-5,999).
 HELD_OUT_SEED = 9000
+# The success episodes start at EPISODE_SEED (9,500, tissuerl.bench's): a study's default
+# targets, so a card and a study of the same method agree.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,14 +179,14 @@ def nonlinearity(name: str, s: CardSettings) -> dict:
 def episode_seeds(name: str, s: CardSettings) -> list[int]:
     """The first ``s.targets`` held-out episodes that do not start solved (below the success
     threshold before any action, which would count as a success of every method)."""
-    return bench_episode_seeds(name, HELD_OUT_SEED + 500, s.targets)
+    return bench_episode_seeds(name, EPISODE_SEED, s.targets)
 
 
 def method_card(name: str, s: CardSettings, method: Method, seeds: list[int]) -> dict:
     """One method's success on the card's episodes: a study cell (``tissuerl.bench``) run
     here, with the card's MPC settings."""
     method = dataclasses.replace(method, candidates=s.candidates, horizon=s.horizon)
-    cell = Cell(name, "m", method, s.seed, s.targets, HELD_OUT_SEED + 500, s.actions, True)
+    cell = Cell(name, "m", method, s.seed, s.targets, EPISODE_SEED, s.actions, True)
     out = run_cell(cell)
     if out["status"] != "ok":
         raise RuntimeError(f"{name}: {out['error']}\n{out['traceback']}")

@@ -33,7 +33,8 @@ __all__ = [
 ]
 
 #: First seed of the held-out episodes a study evaluates on (targets, starts, tissue
-#: parameters). Tests use seeds below 5,000, tuning 5,000-5,999; the task cards 9,000 on.
+#: parameters). Tests use seeds below 5,000, tuning 5,000-5,999; the task cards' success
+#: episodes are these same ones (``benchmarks/task_cards.py``).
 HELD_OUT_SEED = 9500
 
 
