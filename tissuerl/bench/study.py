@@ -111,6 +111,12 @@ class Method:
         if bad or self.pretrain_steps < 0:
             raise StudyConfigError(f"need {', '.join(positive)} >= 1 and pretrain_steps >= 0")
 
+    def to_dict(self) -> dict:
+        """The options as plain data (lists, not tuples: what JSON gives back)."""
+        out = dataclasses.asdict(self)
+        out["steps"], out["snapshots"] = list(self.steps), list(self.snapshots)
+        return out
+
     def evaluations(self) -> list[tuple[str, float, str | float]]:
         """``(suffix, snapshot fraction, step)`` of each evaluation; the suffix is empty where
         the method has one evaluation."""
@@ -224,10 +230,7 @@ class Cell:
 
     def spec(self) -> dict:
         """Everything that determines the cell's results, as plain data."""
-        out = dataclasses.asdict(self)
-        out["method"]["steps"] = list(self.method.steps)
-        out["method"]["snapshots"] = list(self.method.snapshots)
-        return out
+        return dataclasses.asdict(self) | {"method": self.method.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -293,8 +296,7 @@ class Study:
 
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)
-        out["methods"] = {k: Cell("", k, m, 0, 1, 0, 1, True).spec()["method"]
-                          for k, m in self.methods.items()}  # fmt: skip
+        out["methods"] = {label: m.to_dict() for label, m in self.methods.items()}
         out["tasks"], out["seeds"] = list(self.tasks), list(self.seeds)
         return out
 
