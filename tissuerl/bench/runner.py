@@ -180,7 +180,6 @@ def run_study(
         ResultsDirError: ``out`` holds a cell of the same key with other settings.
     """
     import ray
-    from tqdm import tqdm
 
     validate(study)
     out = Path(out)
@@ -198,13 +197,26 @@ def run_study(
         return run
     started = _ray_init(address, workers)
 
+    try:
+        _drive(todo, len(skipped), out, run, study.name, progress)
+    finally:
+        if started:
+            ray.shutdown()
+    return run
+
+
+def _drive(todo: list[Cell], kept: int, out: Path, run: StudyRun, name: str, progress: bool):
+    """Submit ``todo`` as Ray tasks, as many at once as there are CPUs, and write each result
+    as it arrives; on any exception (Ctrl-C included) cancel what is in flight."""
+    import ray
+    from tqdm import tqdm
+
     # Ray retries a task whose worker died (a node lost); a cell's own exceptions are caught
     # inside run_cell and recorded instead.
     remote = ray.remote(num_cpus=1, max_retries=2)(run_cell)
-    modes = {name: ray.put(_shippable(MODES[name])) for name in {c.method.mode for c in todo}}
+    modes = {m: ray.put(_shippable(MODES[m])) for m in {c.method.mode for c in todo}}
     pending, flight = list(reversed(todo)), {}
-    bar = tqdm(total=len(todo) + len(skipped), initial=len(skipped), disable=not progress,
-               unit="cell", desc=study.name)  # fmt: skip
+    bar = tqdm(total=len(todo) + kept, initial=kept, disable=not progress, unit="cell", desc=name)
     try:
         while pending or flight:
             # Only as many in flight as there are CPUs: then "running" means running, and the
@@ -235,6 +247,3 @@ def run_study(
         raise
     finally:
         bar.close()
-        if started:
-            ray.shutdown()
-    return run
