@@ -1,4 +1,4 @@
-"""``tissuerl-bench``: run a study of tasks x methods x seeds on Ray, and report it.
+"""tissuerl-bench: run a study of tasks x methods x seeds on Ray, and report it.
 
     tissuerl-bench run --tasks paper surface --methods jacobian lfd rl --seeds 0 1 2 \\
         --targets 20 --out runs/study             # a local Ray, every core
