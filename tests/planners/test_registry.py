@@ -36,7 +36,9 @@ def test_default_settings_are_the_papers_robot_mpc():
 def test_settings_need_at_least_one_candidate_and_step(field):
     """1 is a valid budget and horizon; 0 is refused by name."""
     assert getattr(PlannerSettings(**{field: 1}), field) == 1
-    with pytest.raises(ValueError, match="num_candidates and horizon must be >= 1"):
+    with pytest.raises(
+        ValueError, match=r"^PlannerSettings: num_candidates and horizon must be >= 1$"
+    ):
         PlannerSettings(**{field: 0})
 
 
@@ -112,6 +114,7 @@ def test_a_users_planner_is_listed_built_and_protected():
             register_planner("my-servo", build)
         again = register_planner("my-servo", build, overwrite=True)
         assert planner_entry("my-servo") is again and again.uses_model is True
+        assert register_planner("my-servo", build, overwrite=True).description == ""
         with pytest.raises(UnknownPlannerError, match="cem"):
             planner_entry("no-such-planner")
     finally:
