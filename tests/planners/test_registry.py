@@ -108,7 +108,9 @@ def test_a_users_planner_is_listed_built_and_protected():
             "mine",
         )
         assert planner_entry("my-servo") is entry
-        assert list_planners() == ["cem", "jacobian", "my-servo", "random"]
+        names = list_planners()  # other tests (the extending guide) may have added theirs
+        assert {"cem", "jacobian", "my-servo", "random"} <= set(names)
+        assert names == sorted(names)
         assert make_planner("my-servo", None, workspace_px=WS, max_step_px=4.0).max_step_px == 4.0
         with pytest.raises(ValueError):
             register_planner("my-servo", build)
