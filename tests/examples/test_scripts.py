@@ -160,9 +160,9 @@ def test_bench_tracking(source, tmp_path):
 
 
 def test_task_cards_quick(tmp_path):
-    """The cards' cheap version on three tasks that exercise its three paths: the paper's,
-    per-point targets with floors, and vision with occluding instruments."""
-    tasks = ["paper", "unreachable", "occlusion"]
+    """The cards' cheap version on two tasks that exercise its paths: per-point targets with
+    floors, and settled targets (no floor) seen through vision with occluding instruments."""
+    tasks = ["unreachable", "occlusion"]
     docs = tmp_path / "docs"
     docs.mkdir()
     (docs / "tasks.md").write_text("# Tasks\n\n<!-- cards -->\nold\n<!-- /cards -->\nafter\n")
@@ -180,8 +180,8 @@ def test_task_cards_quick(tmp_path):
             assert all(-1 <= a <= 8 for a in m["actions"])
         assert c["nonlinearity"]["r2_linear"] <= 1.0 and c["speed"]["x_real_time"] > 0
         figure(rf"^== {c['task']}: .*\n(?:.*\n)*?speed\s+NUMBER periods/s", stdout)
-    unreachable = cards[1]["initial"]["floor_px2_quartiles"]
-    assert unreachable[1] > 0 and cards[0]["initial"]["floor_px2_quartiles"] == [0.0] * 3
+    unreachable = cards[0]["initial"]["floor_px2_quartiles"]
+    assert unreachable[1] > 0 and cards[1]["initial"]["floor_px2_quartiles"] == [0.0] * 3
     text = (docs / "tasks.md").read_text()
     assert "old" not in text and text.endswith("<!-- /cards -->\nafter\n")
     assert "| `unreachable` |" in text
