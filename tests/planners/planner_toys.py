@@ -59,3 +59,23 @@ def enumerate_best(model, tissue, robot, target, step, horizon, workspace=None):
             if c < best[0] - 1e-6:
                 best = (c, h + 1, torch.stack(moves))
     return best
+
+
+class CostRecorder:
+    """A cost function (the env's total error) that keeps every candidate cost it returns.
+
+    Planners call it once per step of every iteration with ``[B, N, P, 2]`` positions, so
+    ``scores(iterations, horizon)`` gives each candidate's best-prefix score ``[it, B, N]``.
+    """
+
+    def __init__(self) -> None:
+        self.costs: list[torch.Tensor] = []
+
+    def __call__(self, tissue, target):
+        cost = total_error(tissue, target)
+        self.costs.append(cost.clone())
+        return cost
+
+    def scores(self, iterations: int, horizon: int) -> torch.Tensor:
+        stacked = torch.stack(self.costs)
+        return stacked.view(iterations, horizon, *stacked.shape[1:]).amin(1)

@@ -2,9 +2,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-from planner_toys import LinearToy
+from planner_toys import CostRecorder, LinearToy
 
-from tissuerl.costs import total_error
 from tissuerl.planners import CEM, MOVES, GaussianCEM, RandomShooting
 
 
@@ -90,26 +89,6 @@ def _batch_targets(toy, batch, horizon, seed):
     return TISSUE + toy.velocity(TISSUE.expand(batch, 4, 2), None, net)
 
 
-class _Recorder:
-    """A cost function (the env's total error) that keeps every candidate cost it returns.
-
-    Planners call it once per step of every iteration with ``[B, N, P, 2]`` positions, so
-    ``scores(iterations, horizon)`` gives each candidate's best-prefix score ``[it, B, N]``.
-    """
-
-    def __init__(self) -> None:
-        self.costs: list[torch.Tensor] = []
-
-    def __call__(self, tissue, target):
-        cost = total_error(tissue, target)
-        self.costs.append(cost.clone())
-        return cost
-
-    def scores(self, iterations: int, horizon: int) -> torch.Tensor:
-        stacked = torch.stack(self.costs)
-        return stacked.view(iterations, horizon, *stacked.shape[1:]).amin(1)
-
-
 def _closed_loop(planner, toy, target, steps):
     """MPC on the toy itself (a perfect model): ``(cost, h*)`` per call, each ``[steps, B]``."""
     batch = target.shape[0]
@@ -189,7 +168,7 @@ def test_kept_elites_are_never_lost_between_iterations(toy):
     """
     batch, horizon, iterations, elites = 8, 6, 5, 5
     target = _batch_targets(toy, batch, horizon, seed=7)
-    recorder = _Recorder()
+    recorder = CostRecorder()
     planner = CEM(
         toy.as_dynamics(),
         num_candidates=30,
@@ -218,7 +197,7 @@ def test_each_env_moves_toward_its_own_elites_in_a_batch(toy, kind):
     """
     batch, horizon = 8, 4
     target = _batch_targets(toy, batch, horizon, seed=7)
-    recorder = _Recorder()
+    recorder = CostRecorder()
     common = dict(
         num_candidates=200, num_elites=20, iterations=2, horizon=horizon, smoothing=0.0, seed=0
     )

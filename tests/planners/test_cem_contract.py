@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from planner_toys import LinearToy, enumerate_best
+from planner_toys import CostRecorder, LinearToy, enumerate_best
 
 from tissuerl.costs import total_error
 from tissuerl.envs.spec import TaskSpec
@@ -169,24 +169,12 @@ def test_gaussian_cem_is_seeded():
     torch.testing.assert_close(plans[0], plans[1])
 
 
-class _Recorder:
-    """The env's total error, keeping every candidate cost (``[B, N]`` per step and iteration)."""
-
-    def __init__(self) -> None:
-        self.costs: list[torch.Tensor] = []
-
-    def __call__(self, tissue, target):
-        cost = total_error(tissue, target)
-        self.costs.append(cost.clone())
-        return cost
-
-
 @pytest.mark.parametrize("cls", [CEM, GaussianCEM])
 def test_returns_the_best_of_all_iterations(cls):
     """Without kept elites a later iteration can sample worse than an earlier one; the planner
     still returns the best (candidate, h*) seen in any iteration, as documented."""
     iterations, horizon = 4, 3
-    recorder = _Recorder()
+    recorder = CostRecorder()
     kwargs = {"step_px": 5.0, "keep_elites": False} if cls is CEM else {"max_step_px": 5.0}
     planner = cls(
         _toy().as_dynamics(),
