@@ -116,3 +116,21 @@ def test_config_file_round_trip(tmp_path):
     path.write_text("tasks = [")
     with pytest.raises(StudyConfigError, match="cmp.toml"):
         Study.from_toml(path)
+
+
+def test_flags_override_the_config_file(tmp_path):
+    """``tissuerl-bench run FILE --seeds ...`` keeps the file's methods and settings and
+    replaces only what the flags give; a file without tasks is refused by name."""
+    from tissuerl.bench.cli import _study, parser
+
+    path = tmp_path / "s.toml"
+    path.write_text('tasks = ["surface"]\nseeds = [3]\ntargets = 2\n[methods]\nidle = {}\n')
+    args = parser().parse_args(["run", str(path), "--seeds", "1", "2", "--out", "x"])
+    study = _study(args)
+    assert (study.tasks, study.seeds, study.targets, study.name) == (("surface",), (1, 2), 2, "s")
+    assert list(study.methods) == ["idle"]
+    args = parser().parse_args(["run", str(path), "--methods", "jacobian", "--out", "x"])
+    assert list(_study(args).methods) == ["jacobian"]
+    path.write_text("seeds = [1]\n")
+    with pytest.raises(StudyConfigError, match="needs its tasks"):
+        Study.from_toml(path)

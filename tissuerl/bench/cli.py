@@ -22,11 +22,13 @@ __all__ = ["main"]
 
 
 def _study(args: argparse.Namespace):
+    """The study of the config file (if any) with the flags given replacing its settings."""
     from tissuerl.bench.study import METHODS, Study, parse_method
 
     data = {}
     if args.config is not None:
-        data = Study.from_toml(args.config).to_dict()
+        config = Study.from_toml(args.config)
+        data = {f.name: getattr(config, f.name) for f in dataclasses.fields(Study)}
     given = {
         "tasks": args.tasks, "seeds": args.seeds, "targets": args.targets,
         "target_seed": args.target_seed, "actions": args.actions, "name": args.name,
@@ -34,17 +36,12 @@ def _study(args: argparse.Namespace):
     data.update({k: v for k, v in given.items() if v is not None})
     if args.run_on:
         data["stop_on_success"] = False
-    methods = data.pop("methods", None)
-    study = None
     if args.methods:
-        methods = dict(parse_method(spec) for spec in args.methods)
-    elif methods is not None:
-        study = Study.from_dict({**data, "methods": methods})
-    else:
-        methods = {name: METHODS.get(name) for name in ("jacobian", "lfd", "rl")}
-    data.setdefault("tasks", ["paper"])
+        data["methods"] = dict(parse_method(spec) for spec in args.methods)
+    data.setdefault("methods", {name: METHODS.get(name) for name in ("jacobian", "lfd", "rl")})
+    data.setdefault("tasks", ("paper",))
     data.setdefault("name", args.out.name)
-    return study or Study(methods=methods, **data)
+    return Study(**data)
 
 
 def _run(args: argparse.Namespace) -> int:

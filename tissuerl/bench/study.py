@@ -316,6 +316,8 @@ class Study:
             raise StudyConfigError(
                 f"unknown study settings {unknown}; choose from {sorted(fields)}"
             )
+        if "tasks" not in data:
+            raise StudyConfigError('a study needs its tasks (tasks = ["paper", ...])')
         return cls(methods=methods, **data)
 
     @classmethod
