@@ -242,8 +242,10 @@ def _drive(todo: list[Cell], kept: int, out: Path, run: StudyRun, name: str, pro
                 bar.update(1)
                 bar.set_postfix(running=len(flight), failed=len(run.failed))
     except BaseException:
-        for ref in flight:  # a cell in flight is redone on resume
-            ray.cancel(ref, force=True)
+        # A cell in flight is redone on resume. Not force=True: Ray 2.60 aborts the driver
+        # (a failed internal check) when it force-cancels a task that is just finishing.
+        for ref in flight:
+            ray.cancel(ref)
         raise
     finally:
         bar.close()
