@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -119,3 +120,67 @@ def test_servo_refuses_to_run_uncalibrated() -> None:
     link = KinematicLink(FakeWorld())
     with pytest.raises(RuntimeError, match="calibrate"):
         VisualServo(link, link.measure).servo_to(np.zeros((2, 2)), 0.1)
+
+
+class SlowLink(KinematicLink):
+    """A link that sends from its own thread at 2.5 mm/s, as RavenLink does at a fraction of
+    the speed, and holds as RavenLink's safety check does: a tick that finds the last tracking
+    older than 0.25 s drops the motion still to send. Frames come at 30 Hz."""
+
+    def __init__(self, world: FakeWorld) -> None:
+        super().__init__(world)
+        self.cond = threading.Condition()
+        self.pending = np.zeros((2, 3))
+        self.tracked_s = time.monotonic()
+        self.holds = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._send, daemon=True)
+        self.thread.start()
+
+    def _send(self) -> None:
+        while not self.stop.wait(0.01):
+            with self.cond:
+                if not np.any(self.pending):
+                    continue
+                if time.monotonic() - self.tracked_s > 0.25:
+                    self.pending[:] = 0.0  # refused motion is dropped, as RavenLink does
+                    self.holds += 1
+                else:
+                    step = np.clip(self.pending, -25.0, 25.0)
+                    self.pos, self.pending = self.pos + step, self.pending - step
+                self.cond.notify_all()
+
+    def set_tracking(self, wrist_px, measured_s):
+        with self.cond:
+            self.tracked_s = measured_s if wrist_px is not None else -np.inf
+
+    def command(self, increment_um):
+        with self.cond:
+            self.pending = np.trunc(np.asarray(increment_um, dtype=np.float64))
+
+    def wait_idle(self, timeout_s):
+        with self.cond:
+            return self.cond.wait_for(lambda: not np.any(self.pending), timeout_s)
+
+    def measure(self, after_s, timeout_s):
+        frame_s = 1.0 / 30.0
+        time.sleep(frame_s - time.monotonic() % frame_s)  # the next frame
+        with self.cond:
+            return self.world.wrist_px(self.pos), time.monotonic()
+
+
+def test_calibration_keeps_tracking_fresh_while_a_slow_link_sends() -> None:
+    """A 1 mm calibration move takes 0.4 s to send here. Waiting for it without reading frames
+    lets the tracking age past the link's 0.25 s limit: the link holds, drops the rest of the
+    move and logs a safety event, and on a loaded machine (where the fake Raven's calibration
+    in ``test_mbrl_raven_ros`` failed this way) five retries did not finish the move."""
+    world = FakeWorld()
+    link = SlowLink(world)
+    try:
+        jac = VisualServo(link, link.measure).calibrate()
+    finally:
+        link.stop.set()
+        link.thread.join()
+    assert link.holds == 0
+    np.testing.assert_allclose(jac[:, :, :2], world.px_per_um[:, :, :2], atol=2e-4)
+    np.testing.assert_allclose(link.pos, world.home_um, atol=2)

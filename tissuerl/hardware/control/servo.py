@@ -188,7 +188,7 @@ class VisualServo:
             if np.all(np.abs(remaining) < 2.0):
                 break
             self.link.command(remaining)
-            if not self.link.wait_idle(2.0):
+            if not self._wait_idle_tracking(2.0):
                 break
         moved = self._settled_position() - before
         if np.any(np.abs(moved - np.trunc(increment_um)) > 0.25 * np.abs(increment_um).max()):
@@ -198,6 +198,17 @@ class VisualServo:
             )
         px = self._require(self._observe(time.monotonic()), "wrist tracking")
         return px, moved
+
+    def _wait_idle_tracking(self, timeout_s: float) -> bool:
+        """Wait until the link has sent everything, measuring every camera frame meanwhile:
+        tracking older than the safety limit (0.25 s) makes the link hold, and on a loaded
+        machine sending one calibration move can take longer than that. False on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while not self.link.wait_idle(0.0):
+            if time.monotonic() >= deadline:
+                return False
+            self._observe(self._measured_s)  # waits for the next frame
+        return True
 
     def _settled_position(self, quiet_s: float = 0.06, timeout_s: float = 1.0) -> np.ndarray:
         """Robot position once it has not changed for ``quiet_s`` (commands may be in flight)."""
