@@ -4,8 +4,9 @@
    local Ray of 1 and of 2 workers, each started afresh: the cells' wall time (worker
    start-up included) and, apart, Ray's own start. On this 2-core machine 2 workers should
    be at least 1.7x faster.
-2. **Overhead.** A study of cells that do nothing (``Method(mode="idle")``) on one warm
-   worker: wall time per cell is what Ray and the runner add to every cell (bar: 1 s).
+2. **Overhead.** A study of cells that do nothing (``Method(mode="idle")``) on the 1-worker
+   Ray, its worker warm from the grid: wall time per cell is what Ray and the runner add to
+   every cell (bar: 1 s).
 3. **Driver memory.** A study of 200 cells, each returning about 25 kB of results, driven
    from a fresh process: its peak resident memory (bar: under 1 GiB; results go to disk as
    they come).
@@ -43,9 +44,10 @@ def grid(quick: bool) -> Study:
     return Study(tasks, {label: method}, seeds=(0, 1, 2, 3), targets=3, actions=20)
 
 
-def speed_up(quick: bool) -> dict:
+def speed_up(quick: bool, idle_cells: int) -> dict:
     """Wall time of the grid on a fresh local Ray of 1 and of 2 workers: Ray's own start
-    (``ray.init``) apart, then the cells (worker start-up included)."""
+    (``ray.init``) apart, then the cells (worker start-up included). The 1-worker Ray, its
+    worker warm from the grid, then measures the overhead of ``idle_cells`` idle cells."""
     out = {}
     for workers in (1, 2):
         t0 = time.perf_counter()
@@ -56,6 +58,8 @@ def speed_up(quick: bool) -> dict:
                 t0 = time.perf_counter()
                 run = run_study(grid(quick), tmp, progress=False)
                 cells = time.perf_counter() - t0
+            if workers == 1:
+                out["overhead_s"] = overhead(idle_cells)
         finally:
             ray.shutdown()
         assert not run.failed, run.failed
@@ -68,18 +72,12 @@ def speed_up(quick: bool) -> dict:
 
 
 def overhead(cells: int) -> float:
-    """Seconds per idle cell on one warm local worker."""
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
-    try:
-        with tempfile.TemporaryDirectory() as out:  # warm the worker (imports, first task)
-            run_study(Study(("paper",), {"idle": Method(mode="idle")}), out, progress=False)
-        study = Study(("paper",), {"idle": Method(mode="idle")}, seeds=tuple(range(cells)))
-        with tempfile.TemporaryDirectory() as out:
-            t0 = time.perf_counter()
-            run_study(study, out, progress=False)
-            return (time.perf_counter() - t0) / cells
-    finally:
-        ray.shutdown()
+    """Seconds per idle cell on the running Ray (one warm worker)."""
+    study = Study(("paper",), {"idle": Method(mode="idle")}, seeds=tuple(range(cells)))
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        run_study(study, out, progress=False)
+        return (time.perf_counter() - t0) / cells
 
 
 def payload(cell, work):
@@ -118,12 +116,12 @@ def main(argv: list[str] | None = None) -> dict:
         memory_driver(args.memory_driver, args.cells)
         return {}
     print(f"speed-up: {len(grid(args.quick).cells())} cells with 1 and with 2 local workers")
-    s = speed_up(args.quick)
+    s = speed_up(args.quick, idle_cells=5 if args.quick else 50)
     print(
         f"  2 workers are {s['speed_up']:.2f}x faster than 1 (bar: >= 1.7x on 2 cores); "
         f"{s['speed_up_with_start']:.2f}x counting Ray's start"
     )
-    per_cell = overhead(5 if args.quick else 50)
+    per_cell = s.pop("overhead_s")
     print(f"overhead: {per_cell * 1000:.0f} ms per idle cell on a warm worker (bar: <= 1 s)")
     m = memory(10 if args.quick else 200)
     print(

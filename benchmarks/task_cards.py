@@ -95,7 +95,7 @@ class CardSettings:
 
 
 QUICK = CardSettings(
-    targets=2, init_targets=3, actions=8, budget=200, pretrain_steps=20, demos=1,
+    targets=2, init_targets=2, actions=8, budget=100, pretrain_steps=20, demos=1,
     candidates=200, horizon=3, fit_transitions=200, fit_steps=20, speed_steps=4,
 )  # fmt: skip
 

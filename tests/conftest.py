@@ -88,11 +88,18 @@ def pytest_make_collect_report(collector: pytest.Collector):
 
 @pytest.fixture(scope="session")
 def scripted_demos(tmp_path_factory) -> list[Path]:
-    """Three scripted demonstrations (seed 0), shared by the training and example tests."""
+    """Three scripted demonstrations (seed 0), shared by the training and example tests, and
+    recorded once for all pytest-xdist workers (under a file lock in their common temp dir)."""
+    from filelock import FileLock
+
     from tissuerl.demos import record_scripted_demos
 
-    folder = tmp_path_factory.getbasetemp() / "scripted_demos"
-    paths = sorted(folder.glob("demo_*.mkv")) if folder.exists() else []
-    if len(paths) == 3 and all(Path(f"{p}.json").exists() for p in paths):
-        return paths
-    return record_scripted_demos(folder, num_demos=3, seed=0)
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the workers' basetemps are siblings
+    folder = root / "scripted_demos"
+    with FileLock(str(root / "scripted_demos.lock")):
+        paths = sorted(folder.glob("demo_*.mkv")) if folder.exists() else []
+        if len(paths) == 3 and all(Path(f"{p}.json").exists() for p in paths):
+            return paths
+        return record_scripted_demos(folder, num_demos=3, seed=0)

@@ -162,11 +162,6 @@ def test_docs_examples_run():
     assert doctest.testmod(tissuerl.bench.study).failed == 0
 
 
-@pytest.mark.xfail(
-    reason="intermittent: Ray 2.60's driver can abort on a failed internal check "
-    "(task_manager CompletePendingTask) when Ctrl-C cancels a task that is just finishing",
-    strict=False,
-)
 def test_ctrl_c_stops_the_study_and_keeps_the_finished_cells(tmp_path):
     """Ctrl-C ends a local study at once with a line on how to go on (exit 130, no
     traceback), keeps every finished cell whole and leaves no half-written file (resuming

@@ -175,6 +175,10 @@ def run_study(
         retry_failed: run failed cells again (else their record stands).
         progress: one bar for the study (cells done, running, failed).
 
+    An exception here (Ctrl-C included) ends the Ray this call started, with its cells in
+    flight; in a Ray you started yourself those cells finish on their own and are dropped.
+    Either way they are redone on resume.
+
     Raises:
         StudyConfigError: a task, mode or planner name is wrong (before any cell runs).
         ResultsDirError: ``out`` holds a cell of the same key with other settings.
@@ -207,7 +211,7 @@ def run_study(
 
 def _drive(todo: list[Cell], kept: int, out: Path, run: StudyRun, name: str, progress: bool):
     """Submit ``todo`` as Ray tasks, as many at once as there are CPUs, and write each result
-    as it arrives; on any exception (Ctrl-C included) cancel what is in flight."""
+    as it arrives."""
     import ray
     from tqdm import tqdm
 
@@ -241,11 +245,8 @@ def _drive(todo: list[Cell], kept: int, out: Path, run: StudyRun, name: str, pro
                     run.failed.append(cell.key)
                 bar.update(1)
                 bar.set_postfix(running=len(flight), failed=len(run.failed))
-    except BaseException:
-        # A cell in flight is redone on resume. Not force=True: Ray 2.60 aborts the driver
-        # (a failed internal check) when it force-cancels a task that is just finishing.
-        for ref in flight:
-            ray.cancel(ref)
-        raise
     finally:
+        # A cell still in flight is redone on resume. Nothing is cancelled: the driver's exit
+        # ends its Ray job, whose workers Ray then stops (cancelling a task that is just
+        # finishing can abort Ray 2.60's driver on a failed internal check).
         bar.close()
