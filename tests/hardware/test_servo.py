@@ -184,3 +184,31 @@ def test_calibration_keeps_tracking_fresh_while_a_slow_link_sends() -> None:
     assert link.holds == 0
     np.testing.assert_allclose(jac[:, :, :2], world.px_per_um[:, :, :2], atol=2e-4)
     np.testing.assert_allclose(link.pos, world.home_um, atol=2)
+
+
+class LateCamera(KinematicLink):
+    """A camera whose first answer to each new request times out (a frame later than the
+    servo's ``frame_timeout_s``, as on a loaded machine); ``lost``: no frame is ever tracked."""
+
+    def __init__(self, world: FakeWorld, lost: bool = False) -> None:
+        super().__init__(world)
+        self.lost, self.asked = lost, set()
+
+    def measure(self, after_s, timeout_s):
+        if self.lost or after_s not in self.asked:
+            self.asked.add(after_s)
+            return None, after_s
+        return super().measure(after_s, timeout_s)
+
+
+def test_calibration_waits_again_for_a_late_frame_and_fails_on_lost_tracking() -> None:
+    """One late frame after a calibration move is waited for again, not taken for lost
+    tracking (which stopped the fake Raven's runs at start-up on a loaded machine); a camera
+    that never tracks the wrists still fails calibration with the cause."""
+    world = FakeWorld()
+    link = LateCamera(world)
+    jac = VisualServo(link, link.measure).calibrate()
+    np.testing.assert_allclose(jac[:, :, :2], world.px_per_um[:, :, :2], atol=2e-4)
+    lost = LateCamera(world, lost=True)
+    with pytest.raises(RuntimeError, match="needs wrist tracking"):
+        VisualServo(lost, lost.measure).calibrate()

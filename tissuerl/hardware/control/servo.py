@@ -196,8 +196,18 @@ class VisualServo:
                 f"calibration move of {np.abs(increment_um).max():.0f} um was not carried out "
                 f"(moved {np.round(moved).tolist()} um): {self._why_not()}"
             )
-        px = self._require(self._observe(time.monotonic()), "wrist tracking")
-        return px, moved
+        return self._measure_now(), moved
+
+    def _measure_now(self, tries: int = 3) -> np.ndarray:
+        """The wrists in a frame taken from now on. A frame that times out is waited for again
+        (on a loaded machine one can come later than ``frame_timeout_s``): ``tries`` frames
+        without tracking mean it is lost."""
+        after = time.monotonic()
+        for _ in range(tries):
+            px = self._observe(after)
+            if px is not None:
+                return px
+        return self._require(None, "wrist tracking")
 
     def _wait_idle_tracking(self, timeout_s: float) -> bool:
         """Wait until the link has sent everything, measuring every camera frame meanwhile:
@@ -247,7 +257,7 @@ class VisualServo:
             RuntimeError: when tracking, robot state or motion is unavailable.
         """
         cfg = self.config
-        px0 = self._require(self._observe(time.monotonic()), "wrist tracking")
+        px0 = self._measure_now()
         moves = [[] for _ in range(self.num_arms)]
         shifts = [[] for _ in range(self.num_arms)]
         for axis in cfg.calib_axes:
