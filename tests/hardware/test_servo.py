@@ -202,13 +202,13 @@ class LateCamera(KinematicLink):
 
 
 def test_calibration_waits_again_for_a_late_frame_and_fails_on_lost_tracking() -> None:
-    """One late frame after a calibration move is waited for again, not taken for lost
+    """A late frame after a calibration move is waited for again, not taken for lost
     tracking (which stopped the fake Raven's runs at start-up on a loaded machine); a camera
-    that never tracks the wrists still fails calibration with the cause."""
+    that never tracks the wrists still fails calibration, after ``calib_lost_s``."""
     world = FakeWorld()
     link = LateCamera(world)
     jac = VisualServo(link, link.measure).calibrate()
     np.testing.assert_allclose(jac[:, :, :2], world.px_per_um[:, :, :2], atol=2e-4)
     lost = LateCamera(world, lost=True)
     with pytest.raises(RuntimeError, match="needs wrist tracking"):
-        VisualServo(lost, lost.measure).calibrate()
+        VisualServo(lost, lost.measure, ServoConfig(calib_lost_s=0.2)).calibrate()

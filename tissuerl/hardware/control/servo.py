@@ -55,6 +55,9 @@ class ServoConfig:
         min_motion_um: robot motions smaller than this do not refine the Jacobian, microns
             (tracking noise would dominate them).
         frame_timeout_s: how long to wait for a camera measurement, seconds.
+        calib_lost_s: how long calibration waits for a frame with the wrists tracked before
+            it fails, seconds (as long as a run waits before it calls the camera stopped,
+            ``FaultLimits.camera_stale_s``).
     """
 
     gain: float = 0.6
@@ -66,6 +69,7 @@ class ServoConfig:
     broyden_rate: float = 0.1
     min_motion_um: float = 100.0
     frame_timeout_s: float = 0.5
+    calib_lost_s: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -198,16 +202,19 @@ class VisualServo:
             )
         return self._measure_now(), moved
 
-    def _measure_now(self, tries: int = 3) -> np.ndarray:
-        """The wrists in a frame taken from now on. A frame that times out is waited for again
-        (on a loaded machine one can come later than ``frame_timeout_s``): ``tries`` frames
-        without tracking mean it is lost."""
+    def _measure_now(self) -> np.ndarray:
+        """The wrists in a frame taken from now on. Frames that time out (on a loaded machine
+        one can come later than ``frame_timeout_s``) or do not track the wrists are waited
+        past for up to ``calib_lost_s``; then tracking counts as lost."""
         after = time.monotonic()
-        for _ in range(tries):
-            px = self._observe(after)
+        deadline = after + self.config.calib_lost_s
+        while True:
+            px, measured_s = self._observe_at(after)
             if px is not None:
                 return px
-        return self._require(None, "wrist tracking")
+            if time.monotonic() >= deadline:
+                return self._require(None, "wrist tracking")
+            after = max(after, measured_s)  # past a frame that came without the wrists
 
     def _wait_idle_tracking(self, timeout_s: float) -> bool:
         """Wait until the link has sent everything, measuring every camera frame meanwhile:
