@@ -46,9 +46,16 @@ def test_calibration_finds_each_arms_jacobian_and_servo_converges(start_fake_rav
         desired = FakeWorld().home_px + np.array([[12.0, -9.0], [-10.0, 7.0]])
         result = servo.servo_to(desired, period_s=0.5)
         assert result.reason is None and np.all(result.residual_px < 1.0), result
-        time.sleep(0.1)
-        wrists = np.asarray(fake.commands(("applied",))[-1]["wrist_px"])
-        assert np.all(np.linalg.norm(wrists - desired, axis=1) < 1.0)
+        # the robot's own log of where the wrists are: it may come a few ticks after the servo
+        # returns, so wait for it (the deadline only bounds a broken run)
+        deadline = time.monotonic() + 10.0
+        while True:
+            wrists = np.asarray(fake.commands(("applied",))[-1]["wrist_px"])
+            arrived = np.all(np.linalg.norm(wrists - desired, axis=1) < 1.0)
+            if arrived or time.monotonic() > deadline:
+                break
+            time.sleep(0.02)
+        assert arrived, wrists
     finally:
         link.close()
         markers.close()
