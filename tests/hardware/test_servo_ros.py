@@ -61,6 +61,17 @@ def test_calibration_finds_each_arms_jacobian_and_servo_converges(start_fake_rav
         markers.close()
 
 
+def newest_wrists(markers, timeout_s: float = 10.0) -> np.ndarray:  # noqa: ANN001
+    """The wrists in the next marker message; a loaded machine can delay one past a second
+    (the deadline only bounds a broken run)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        wrist, _ = markers(time.monotonic(), 1.0)
+        if wrist is not None:
+            return wrist
+        assert time.monotonic() < deadline, f"no marker message for {timeout_s:.0f} s"
+
+
 @pytest.mark.parametrize("fault", [{"latency_ms": 40}, {"drop": 0.3}])
 def test_servo_still_converges_under_latency_and_drops(start_fake_raven, fault: dict) -> None:
     fake, markers, link, servo = servo_session(start_fake_raven)
@@ -90,7 +101,7 @@ def test_long_random_run_respects_the_cap_and_both_workspaces(start_fake_raven) 
         servo.calibrate()
         residuals = []
         for _ in range(60):
-            wrist, _ = markers(time.monotonic(), 1.0)
+            wrist = newest_wrists(markers)
             action = rng.uniform(-10.0, 10.0, size=(2, 2))  # the env's action bound, pixels
             result = servo.servo_to(wrist + action, period_s=0.25)
             residuals.append(result.residual_px)
