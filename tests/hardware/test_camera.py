@@ -11,7 +11,12 @@ from tissuerl.hardware.fake.kinematic_world import FakeWorld
 
 sensor_msgs = pytest.importorskip("sensor_msgs.msg", reason="needs Debian's python3-sensor-msgs")
 
-from tissuerl.hardware.ros.camera import ImageEncodingError, decode_image, taken_s  # noqa: E402
+from tissuerl.hardware.ros.camera import (  # noqa: E402
+    ImageEncodingError,
+    clock_pair,
+    decode_image,
+    taken_s,
+)
 
 
 def image_msg(rgb: np.ndarray, encoding: str, pad: int = 0):
@@ -84,6 +89,24 @@ def test_taken_s_moves_a_stamp_onto_the_monotonic_clock() -> None:
     assert taken_s(100.05, 5.0, 100.02) == 5.0  # a sender clock ahead never dates it later
 
 
+def test_clock_pair_skips_a_read_preempted_between_the_clocks() -> None:
+    """A thread preempted between reading ROS time and the monotonic clock (here: 30 ms)
+    would shift that message's stamp on the monotonic clock by half the stall; the pair of the
+    tightest read is kept. (Two messages of one exposure came out 2.5 ms apart at load 7.)"""
+    stalls = iter([0.03, 0.0, 0.0])
+
+    def ros_now_s() -> float:
+        now = time.monotonic() + 100.0
+        time.sleep(next(stalls))
+        return now
+
+    mono, ros = clock_pair(ros_now_s)
+    assert abs(ros - 100.0 - mono) < 2e-3
+    stalls = iter([0.03])
+    mono, ros = clock_pair(ros_now_s, reads=1)
+    assert abs(ros - 100.0 - mono) > 1e-2  # one read keeps the stall
+
+
 @pytest.mark.ros
 def test_ground_truth_markers_carry_the_time_of_their_image(start_fake_raven) -> None:
     """The marker topic is stamped like the image it belongs to; both come out on one clock."""
@@ -151,3 +174,11 @@ def test_the_camera_topic_records_as_a_demonstration(start_fake_raven, tmp_path)
     frames = list(demo.frames())
     assert len(frames) == 4
     np.testing.assert_array_equal(frames[0], world.render(world.home_um))  # lossless
+
+
+def test_docs_examples_run() -> None:
+    import doctest
+
+    import tissuerl.hardware.ros.camera
+
+    assert doctest.testmod(tissuerl.hardware.ros.camera).failed == 0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +23,7 @@ __all__ = [
     "MarkerTopicSource",
     "RosFrameStream",
     "RosImageSource",
+    "clock_pair",
     "decode_image",
     "taken_s",
 ]
@@ -62,11 +64,33 @@ def taken_s(stamp_s: float, received_s: float, received_ros_s: float) -> float:
         ``received_s`` less the message's age at arrival (never negative).
 
     Examples:
-        >>> taken_s(100.0, 5.0, 100.02)  # 20 ms old on arrival
+        >>> round(taken_s(100.0, 5.0, 100.02), 9)  # 20 ms old on arrival
         4.98
     """
     age_s = max(received_ros_s - stamp_s, 0.0) if stamp_s > 0 else 0.0
     return received_s - age_s
+
+
+def clock_pair(ros_now_s: Callable[[], float], reads: int = 3) -> tuple[float, float]:
+    """``time.monotonic()`` and ROS time read together, seconds.
+
+    Of ``reads`` tries, the one whose two monotonic reads around the ROS read are closest
+    (their midpoint is the monotonic time): a thread preempted between the two clocks, as on
+    a loaded machine, would otherwise shift every stamp it converts by milliseconds.
+
+    Examples:
+        >>> mono, ros = clock_pair(lambda: time.monotonic() + 100.0)
+        >>> abs(ros - mono - 100.0) < 1e-3
+        True
+    """
+    best = (np.inf, 0.0, 0.0)
+    for _ in range(reads):
+        before = time.monotonic()
+        ros_s = ros_now_s()
+        after = time.monotonic()
+        if after - before < best[0]:
+            best = (after - before, 0.5 * (before + after), ros_s)
+    return best[1], best[2]
 
 
 class _TopicSource:
@@ -96,7 +120,7 @@ class _TopicSource:
 
     def _on_msg(self, msg: Any) -> None:
         # both clocks at arrival, before any decoding, so that a stamp's age is its age on arrival
-        now, now_ros = time.monotonic(), self._ros_now().to_sec()
+        now, now_ros = clock_pair(lambda: self._ros_now().to_sec())
         seq = 1 if self._latest is None else self._latest[1] + 1
         item, taken = self._convert(msg, now, now_ros, seq)
         with self._cond:
