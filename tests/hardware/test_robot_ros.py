@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +19,16 @@ pytestmark = pytest.mark.ros
 # A shared 2-core CI box can stall the fake's 1 kHz loop past the 50 ms default; these tests
 # are about other things (the fault tests keep the default).
 NO_CAMERA = SafetyLimits(require_tracking=False, state_timeout_s=0.25)
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def wait_for(condition, what: str, timeout_s: float = 30.0) -> None:  # noqa: ANN001
+    """Poll ``condition`` until true; the deadline only bounds a broken run, it times nothing."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        time.sleep(0.01)
 
 
 def received_sum(fake) -> np.ndarray:
@@ -117,12 +131,139 @@ def test_wrong_message_version_is_reported_not_hung(start_fake_raven) -> None:
 
 
 def test_no_robot_is_a_bounded_connection_error(ros_node) -> None:
+    """No state publisher: connect keeps looking for its whole timeout (a robot still starting
+    gets that long), then says what is missing and where it looked."""
     from tissuerl.hardware.ros.link import RavenConnectionError, RavenLink, RavenTopics
 
     t0 = time.monotonic()
-    with pytest.raises(RavenConnectionError, match="is r2_control running"):
+    with pytest.raises(RavenConnectionError) as err:
         RavenLink(topics=RavenTopics(state="/nobody/ravenstate"), connect_timeout_s=0.5).connect()
-    assert time.monotonic() - t0 < 3.0
+    took = time.monotonic() - t0
+    assert 0.5 <= took < 3.0  # the code's own deadline: at least its timeout, and bounded
+    assert str(err.value) == (
+        f"no node publishes /nobody/ravenstate on the ROS master at {ros_node} after 0.5 s: "
+        "is r2_control running?"
+    )
+
+
+def test_an_unreachable_master_is_a_connection_error(ros_node, monkeypatch) -> None:  # noqa: ANN001
+    """A wrong ``ROS_MASTER_URI`` is reported as such, with the URI, not as a socket error."""
+    import socket
+
+    from tissuerl.hardware.ros.link import RavenConnectionError, RavenLink
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        uri = f"http://127.0.0.1:{s.getsockname()[1]}"
+    monkeypatch.setenv("ROS_MASTER_URI", uri)
+    with pytest.raises(RavenConnectionError, match=rf"^ROS master at {uri} unreachable: .+"):
+        RavenLink(connect_timeout_s=0.5).connect()
+
+
+def test_a_robot_that_sends_no_state_is_a_bounded_connection_error(start_fake_raven) -> None:
+    """A state publisher that sends nothing (a robot node hung after start) makes connect fail
+    after its timeout with the topic named, instead of waiting forever or starting a sender
+    with no state to check motion against."""
+    from tissuerl.hardware.ros.link import RavenConnectionError, RavenLink
+
+    fake = start_fake_raven("--camera-rate", "0")
+    fake.fault(stale_s=60.0)
+    link = RavenLink(limits=NO_CAMERA, connect_timeout_s=0.5)
+    with pytest.raises(RavenConnectionError) as err:
+        link.connect()
+    assert str(err.value) == "no message on /ravenstate within 0.5 s"
+    assert not [t for t in threading.enumerate() if t.name == "raven-sender"]
+
+
+def test_nobody_listening_for_motion_is_a_bounded_connection_error(start_fake_raven) -> None:
+    """State arrives but nothing subscribes to the motion topic (a misnamed topic): connect
+    waits a further timeout for a subscriber, then names the topic and who listens to it."""
+    from tissuerl.hardware.ros.link import RavenConnectionError, RavenLink, RavenTopics
+
+    start_fake_raven("--camera-rate", "0")
+    topics = RavenTopics(automove="/nobody/raven_automove")
+    t0 = time.monotonic()
+    with pytest.raises(RavenConnectionError) as err:
+        RavenLink(topics=topics, limits=NO_CAMERA, connect_timeout_s=0.5).connect()
+    assert time.monotonic() - t0 >= 0.5
+    assert str(err.value) == "nobody subscribes to /nobody/raven_automove (master lists [])"
+
+
+def test_the_link_takes_the_newest_state_and_close_leaves_nothing_behind(start_fake_raven) -> None:
+    """The state subscription keeps only the newest message and disables Nagle's algorithm (a
+    backlog or batching of 1 kHz states would make every check use an old position). The
+    sender runs on one daemon thread, ``raven-sender``; close stops it, unsubscribes (no state
+    reaches a closed link) and unpublishes, and closing again does nothing."""
+    import rospy
+
+    from tissuerl.hardware.ros.link import RavenLink
+
+    fake = start_fake_raven("--camera-rate", "0")
+    link = RavenLink(limits=NO_CAMERA)
+    link.connect()
+    try:
+        assert link._sub.impl.queue_size == 1 and link._sub.impl.tcp_nodelay
+        senders = [t for t in threading.enumerate() if t.name == "raven-sender"]
+        assert len(senders) == 1 and senders[0].daemon and senders[0].is_alive()
+        wait_for(lambda: fake.commands(), "a first heartbeat at the robot")
+    finally:
+        link.close()
+    assert not senders[0].is_alive()
+    sent = link.sent_messages
+    seen: list[int] = []
+    probe = rospy.Subscriber("/ravenstate", link.messages.state, lambda m: seen.append(1))
+    try:
+        wait_for(lambda: len(seen) >= 50, "50 states after close")
+        seq = link.state.seq
+        wait_for(lambda: len(seen) >= 100, "50 more states")
+        assert link.state.seq == seq  # unsubscribed: the closed link no longer follows
+    finally:
+        probe.unregister()
+    link.close()
+    assert link.sent_messages == sent
+    wait_for(lambda: len(fake.commands()) >= sent, "the robot to log every message")
+    last = max(fake.commands(), key=lambda c: c["seq"])
+    assert last["seq"] == sent and not np.any(last["incr"])  # the close's hold came last
+
+
+FORGOT_CLOSE_SCRIPT = """
+import rospy
+from tissuerl.hardware.control.safety import SafetyLimits
+from tissuerl.hardware.ros.link import RavenLink
+link = RavenLink(limits=SafetyLimits(require_tracking=False, state_timeout_s=0.25))
+link.connect()
+print(rospy.get_name(), flush=True)
+"""
+
+
+def test_a_script_that_never_closes_still_exits_and_nodes_do_not_clash(start_fake_raven) -> None:
+    """Two scripts that connect and end without ``close`` (an exception before the ``with``,
+    a notebook cell): each exits rather than hang on a sender thread that never stops, and
+    both run at once, each its own anonymous ``/tissuerl_...`` node; ROS would shut down the
+    first of two nodes with one name (a dry run beside a running experiment)."""
+    start_fake_raven("--camera-rate", "0")
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", FORGOT_CLOSE_SCRIPT],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
+    names = []
+    try:
+        for proc in procs:
+            out, err = proc.communicate(timeout=60)  # bounds a hung exit only
+            assert proc.returncode == 0, err
+            names.append(out.strip())
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert all(n.startswith("/tissuerl_") for n in names) and names[0] != names[1], names
 
 
 CTRL_C_SCRIPT = """
