@@ -536,6 +536,28 @@ def test_motion_goes_out_on_its_tick_and_the_next_heartbeat_follows_it(clock) ->
     np.testing.assert_array_equal(link.published[0][1], [[0, 0, 0], [0, 9, 0]])
 
 
+def test_after_a_stall_the_next_message_waits_half_a_period(clock) -> None:  # noqa: ANN001
+    """A tick that comes late (the machine stalled the sender for ten periods) is followed by
+    the next message half a period later at the earliest, not at once: the robot's queue-1
+    subscriber keeps only the newer of two messages that reach the same pass of its 1 ms loop,
+    so a back-to-back pair would lose the first one's motion. The schedule then goes on at the
+    rate from the late tick, without a burst of the missed ticks."""
+    link = run_sender(clock, ticks=8, rate_hz=256.0)
+    link.command(np.array([[5_000.0, 0, 0], [0, 0, 0]]))  # a message every tick
+    period = 1 / 256
+
+    def stall_after_tick_2() -> None:
+        if len(clock.sleeps) == 2:
+            clock.now += 10 * period
+
+    clock.on_sleep = stall_after_tick_2
+    link._send_loop()
+    times = [t for t, _ in link.published]
+    assert len(times) == 8 and all(np.any(inc) for _, inc in link.published)
+    assert min(np.diff(times)) >= period / 2, np.diff(times) / period
+    assert clock.sleeps == [period, period, period / 2] + [period] * 5
+
+
 def test_a_failing_publish_is_logged_and_the_sender_keeps_going(clock, caplog) -> None:  # noqa: ANN001
     """A publish that raises (a dropped connection) is logged with the topic and the error, and
     the sender keeps running: a dead sender thread would silently stop the heartbeats."""

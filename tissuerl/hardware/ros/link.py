@@ -454,5 +454,8 @@ class RavenLink:
                     last_sent = now
                 except Exception as exc:  # noqa: BLE001 - keep the thread alive, report once
                     log.error("raven: publishing on %s failed: %s", self.topics.automove, exc)
-            next_t = max(next_t + period, time.monotonic())
+            # A late tick restarts the schedule, but the next message still waits half a period:
+            # two at once reach the same pass of the robot's 1 ms loop, whose queue-1 subscriber
+            # keeps the second only (the first one's motion lost, though counted as sent).
+            next_t = max(next_t + period, time.monotonic() + period / 2)
             time.sleep(max(0.0, next_t - time.monotonic()))
