@@ -406,6 +406,28 @@ def test_close_stops_the_sender_thread_before_the_final_hold(monkeypatch) -> Non
     assert len(pub.messages) == 1
 
 
+def test_close_returns_even_when_the_sender_is_stuck(monkeypatch) -> None:  # noqa: ANN001
+    """A sender blocked in a publish (a robot whose socket no longer drains) does not block
+    ``close`` forever: close gives up on it after a bounded wait, then sends its hold and
+    unregisters, so the program can still exit."""
+    import genpy
+    import rospy
+
+    monkeypatch.setattr(rospy.Time, "now", lambda: genpy.Time(1, 0))
+    link = RavenLink()
+    link._pub = pub = Recorder()
+    release = threading.Event()
+    link._thread = threading.Thread(target=release.wait, daemon=True)  # ignores the stop
+    link._thread.start()
+    closer = threading.Thread(target=link.close, daemon=True)
+    closer.start()
+    closer.join(60.0)  # bounds a broken run only
+    stuck = closer.is_alive()
+    release.set()
+    assert not stuck, "close waited on a stuck sender without bound"
+    assert pub.unregistered and len(pub.messages) == 1
+
+
 # ------------------------------------------------------------------------------ version check
 def test_a_wrong_raven_state_version_says_which_to_choose() -> None:
     """The error for a robot on another message version names both md5s, the node, and the

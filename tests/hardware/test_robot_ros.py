@@ -227,9 +227,12 @@ def test_the_link_takes_the_newest_state_and_close_leaves_nothing_behind(start_f
 
 
 FORGOT_CLOSE_SCRIPT = """
+import sys
 import rospy
 from tissuerl.hardware.control.safety import SafetyLimits
-from tissuerl.hardware.ros.link import RavenLink
+from tissuerl.hardware.ros.link import RavenLink, ensure_node
+if sys.argv[1:] == ["node-first"]:
+    ensure_node()  # as the camera sources and the dry run do, before any link
 link = RavenLink(limits=SafetyLimits(require_tracking=False, state_timeout_s=0.25))
 link.connect()
 print(rospy.get_name(), flush=True)
@@ -239,18 +242,19 @@ print(rospy.get_name(), flush=True)
 def test_a_script_that_never_closes_still_exits_and_nodes_do_not_clash(start_fake_raven) -> None:
     """Two scripts that connect and end without ``close`` (an exception before the ``with``,
     a notebook cell): each exits rather than hang on a sender thread that never stops, and
-    both run at once, each its own anonymous ``/tissuerl_...`` node; ROS would shut down the
-    first of two nodes with one name (a dry run beside a running experiment)."""
+    both run at once, each its own anonymous ``/tissuerl_...`` node (made by the link, or
+    before it by ``ensure_node()``); ROS would shut down the first of two nodes with one name
+    (a dry run beside a running experiment)."""
     start_fake_raven("--camera-rate", "0")
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", FORGOT_CLOSE_SCRIPT],
+            [sys.executable, "-c", FORGOT_CLOSE_SCRIPT, *args],
             cwd=ROOT,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
-        for _ in range(2)
+        for args in ([], ["node-first"])
     ]
     names = []
     try:
