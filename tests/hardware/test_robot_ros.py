@@ -274,10 +274,13 @@ CTRL_C_SCRIPT = """
 import sys, time, numpy as np
 from tissuerl.hardware.ros.link import RavenLink
 from tissuerl.hardware.control.safety import SafetyLimits
-with RavenLink(limits=SafetyLimits(require_tracking=False, max_step_um=20.0), rate_hz=100) as link:
-    link.command(np.array([[20000.0, 0, 0], [0, 0, 0]]))  # 10 s of motion at 100 x 20 um/s
+# state_timeout_s as NO_CAMERA's: a stall past 50 ms would hold the link and drop the whole move
+limits = SafetyLimits(require_tracking=False, max_step_um=20.0, state_timeout_s=0.25)
+with RavenLink(limits=limits, rate_hz=100) as link:
     print("moving", flush=True)
-    time.sleep(30)
+    while True:  # re-commanded: a hold (a stall on a loaded machine) drops motion for good
+        link.command(np.array([[20000.0, 0, 0], [0, 0, 0]]))  # 10 s at 100 x 20 um/s
+        time.sleep(0.1)
 """
 
 
@@ -293,6 +296,10 @@ def test_ctrl_c_stops_motion_and_exits_cleanly(start_fake_raven) -> None:
         stdout=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        # A test run started in the background (``cmd &`` without job control, nohup in CI)
+        # ignores SIGINT, and the script would inherit that: Python then installs no
+        # KeyboardInterrupt handler and the Ctrl-C below would be lost.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
     def moved() -> list[dict]:
@@ -300,12 +307,12 @@ def test_ctrl_c_stops_motion_and_exits_cleanly(start_fake_raven) -> None:
 
     try:
         assert proc.stdout.readline().strip() == "moving"
-        deadline = time.monotonic() + 10.0  # bounds a broken run only: we wait for an event
+        deadline = time.monotonic() + 30.0  # bounds a broken run only: we wait for an event
         while not moved() and time.monotonic() < deadline:
             time.sleep(0.01)
         assert moved(), "the robot never moved before Ctrl-C"
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=10)
+        proc.wait(timeout=60)  # bounds a broken run only: a loaded machine exits rospy slowly
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
