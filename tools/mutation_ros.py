@@ -9,7 +9,7 @@ it at import and run that mutant in place of the function).
 ROS tests are timing-sensitive on a loaded machine, so a mutant counts as killed only when it
 fails twice: the whole selection first (``-x``, stopping at the first failure), then the test
 that failed, alone. A mutant whose failure does not repeat is reported ``flaky`` and not
-counted. The unmutated code runs first; if it fails, nothing is judged.
+counted. The unmutated code runs first; if it fails three times, nothing is judged.
 
 Usage (from the repository root, after ``mutmut run "tissuerl.hardware.ros.link*"`` has built
 ``mutants/``; no ``PYTHONPATH``)::
@@ -107,8 +107,12 @@ def main() -> int:
     for name in names:  # a misspelt name would silently run the original code
         if f"def {name.rpartition('.')[2]}(" not in source:
             sys.exit(f"no mutant {name} in {SOURCE}")
-    outcome, failed, tail = run("", TESTS)
-    if outcome != "passed":
+    for attempt in range(1, 4):  # a loaded machine can fail a ROS test by chance
+        outcome, failed, tail = run("", TESTS)
+        if outcome == "passed":
+            break
+        print(f"the unmutated code failed ({attempt}/3): {failed}\n{tail}", flush=True)
+    else:
         sys.exit(f"the unmutated code does not pass ({outcome}): {failed}\n{tail}")
     counts: dict[str, int] = {}
     with args.out.open("w") as out:
@@ -128,7 +132,9 @@ def main() -> int:
             out.write(json.dumps(record) + "\n")
             out.flush()
             took = time.monotonic() - t0
-            print(f"[{i}/{len(names)}] {status:16s} {took:5.0f} s  {name}  {failed[:1]}")
+            print(
+                f"[{i}/{len(names)}] {status:16s} {took:5.0f} s  {name}  {failed[:1]}", flush=True
+            )
     print(" ".join(f"{k}: {v}" for k, v in sorted(counts.items())))
     return 0
 
