@@ -65,6 +65,20 @@ def test_automove_round_trip_carries_identity_rotation() -> None:
     assert all(t.rotation.w == 1.0 and t.rotation.x == 0.0 for t in back.tf_incr)
 
 
+def test_a_one_arm_increment_leaves_the_other_arm_still() -> None:
+    """``RavenLink(num_arms=1)`` sends ``[1, 3]`` increments: the second arm gets no motion
+    and an identity rotation (it raised IndexError on every tick, and nothing was sent)."""
+    import genpy
+
+    msgs = load_raven_messages()
+    msg = make_automove(msgs, np.array([[3.0, -2, 1]]), seq=1, stamp=genpy.Time(2, 0))
+    assert [t.translation.x for t in msg.tf_incr] == [3.0, 0.0]
+    assert (msg.tf_incr[1].translation.y, msg.tf_incr[1].translation.z) == (0.0, 0.0)
+    assert msg.tf_incr[1].rotation.w == 1.0
+    with pytest.raises(ValueError, match="3 arms"):
+        make_automove(msgs, np.zeros((3, 3)), seq=1, stamp=genpy.Time(2, 0))
+
+
 def test_state_conversion_keeps_microns_and_run_level() -> None:
     import genpy
 

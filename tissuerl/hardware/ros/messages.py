@@ -165,7 +165,8 @@ def make_automove(messages: RavenMessages, increment_um: np.ndarray, seq: int, s
 
     Args:
         messages: the classes from :func:`load_raven_messages`.
-        increment_um: per-arm increments, microns, ``[2, 3]``; must already be whole numbers
+        increment_um: per-arm increments, microns, ``[A, 3]`` with ``A`` <= 2 (an arm without
+            a row, as for a one-arm link, is sent no motion); must already be whole numbers
             (the robot truncates with ``int()``; the caller carries the remainder).
         seq: header sequence number.
         stamp: a ``genpy.Time`` for the header.
@@ -178,10 +179,13 @@ def make_automove(messages: RavenMessages, increment_um: np.ndarray, seq: int, s
     msg.hdr.seq = seq
     msg.hdr.stamp = stamp
     msg.del_pos = [0] * 6  # ignored by r2_control; the grasper cannot be commanded this way
+    increment_um = np.asarray(increment_um, dtype=np.float64).reshape(-1, 3)
+    if len(increment_um) > len(msg.tf_incr):
+        raise ValueError(f"{len(increment_um)} arms' increments for {len(msg.tf_incr)} arms")
     for arm, transform in enumerate(msg.tf_incr):
-        transform.translation.x = float(increment_um[arm, 0])
-        transform.translation.y = float(increment_um[arm, 1])
-        transform.translation.z = float(increment_um[arm, 2])
+        x, y, z = increment_um[arm] if arm < len(increment_um) else (0.0, 0.0, 0.0)
+        transform.translation.x, transform.translation.y = float(x), float(y)
+        transform.translation.z = float(z)
         transform.rotation.x = transform.rotation.y = transform.rotation.z = 0.0
         transform.rotation.w = 1.0
     return msg
