@@ -162,8 +162,10 @@ def test_by_default_a_progress_bar_is_shown_and_the_summary_printed(tmp_path, ca
     """The defaults show a bar over all frames of all files (``tracking demonstrations``, in
     frames, counting to the total) and print the summary; ``progress=False, verbose=False``
     prints nothing."""
-    monkeypatch.setenv("TQDM_MININTERVAL", "0")  # draw every update, not on tqdm's timer
-    monkeypatch.setenv("TQDM_MINITERS", "1")
+    import tqdm.auto
+
+    real = tqdm.auto.tqdm  # drawn at every update, not on tqdm's timer
+    monkeypatch.setattr(tqdm.auto, "tqdm", lambda **kw: real(**kw, mininterval=0, miniters=1))
     a = _record(tmp_path / "a.mkv", _still(5))
     b = _record(tmp_path / "b.mkv", _still(6))
     summary = load_demonstrations([a, b])
