@@ -171,7 +171,8 @@ def test_by_default_a_progress_bar_is_shown_and_the_summary_printed(tmp_path, ca
     summary = load_demonstrations([a, b])
     out, err = capsys.readouterr()
     assert out == str(summary) + "\n"
-    assert "tracking demonstrations" in err and "11/11" in err and "frame/s" in err
+    assert re.search(r"(^|\r)tracking demonstrations: ", err), err
+    assert "11/11" in err and "frame/s" in err
     _load([a, b])
     assert capsys.readouterr() == ("", "")
 

@@ -14,8 +14,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from tissuerl.envs import KinematicConfig, KinematicEnv
+from tissuerl.envs import KinematicConfig, KinematicEnv, TaskEnv
 from tissuerl.vision import TrackerConfig
+from tissuerl.vision.synthetic import render_scene
 
 
 class NoCamera(KinematicEnv):
@@ -85,6 +86,24 @@ class Jittered(KinematicEnv):
 
     def _start_episode(self, index: int, rng: np.random.Generator) -> None:
         self._wrists[index] = self._home + rng.uniform(-3.0, 3.0, size=self._home.shape)
+
+
+class NoTargets(KinematicEnv):
+    """A backend that cannot tell where the tissue settles (a robot without a simulator)."""
+
+    _settled_tissue = TaskEnv._settled_tissue
+
+
+class Hiding(KinematicEnv):
+    """Tissue 1's camera stops seeing tissue point 0 after the first frame (a shaft over it)."""
+
+    def _read(self) -> dict[str, np.ndarray]:
+        out = super()._read()
+        if self.from_pixels and self._steps[1] > 0:
+            tissue = out["tissue_px"][1].copy()
+            tissue[0] = np.nan
+            out["pixels"][1] = render_scene(tissue, self._wrists[1])
+        return out
 
 
 def _push(td: TensorDict, move: tuple[float, float]) -> TensorDict:
@@ -205,6 +224,14 @@ def test_episode_starts_draw_from_the_envs_seeded_generator() -> None:
     assert torch.equal(starts[0], starts[1]) and not torch.equal(starts[0], starts[2])
 
 
+def test_a_backend_that_cannot_settle_says_so_when_asked_for_a_target() -> None:
+    """Without ``_settled_tissue`` there are no reachable targets to sample: the error names
+    the backend (the user must then give ``target_px`` at reset)."""
+    env = NoTargets(seed=0)
+    with pytest.raises(NotImplementedError, match=r"^NoTargets cannot sample reachable targets$"):
+        env.sample_target(0)
+
+
 def test_set_seed_restarts_the_envs_draws() -> None:
     """``set_seed`` reseeds the episode draws: the same seed gives the same targets again."""
     env = KinematicEnv(seed=0)
@@ -307,3 +334,20 @@ def test_a_partial_reset_with_vision_leaves_the_other_trackers_alone() -> None:
         ref = twin.step(_push(ref, (-9.0, 4.0)))["next"]
         assert torch.equal(out["tissue_px"][1], ref["tissue_px"][1]), k
         assert torch.equal(out["robot_px"][1], ref["robot_px"][1]), k
+
+
+def test_a_lost_marker_stays_lost_through_another_tissues_reset() -> None:
+    """A partial reset re-labels the reset tissue's tracker, and only that one: the reset
+    tissue is tracked at its new start at once, and a tissue whose tracker has lost a marker
+    still reports ``tracking_ok`` False afterwards (a tracker re-labelled from the
+    simulator's state would hide that the camera lost it)."""
+    env = Hiding(batch_size=[2], obs_source="vision", seed=0)
+    td = env.reset()
+    for _ in range(6):  # lost after TrackerConfig.max_misses frames unseen
+        td = env.step(_push(td, (7.0, 0.0)))["next"]
+    assert td["tracking_ok"].squeeze(-1).tolist() == [True, False]
+    out = env.reset(TensorDict({"_reset": torch.tensor([[True], [False]])}, batch_size=[2]))
+    rest = torch.tensor(env.config.tissue_rest_px, dtype=torch.float32)
+    torch.testing.assert_close(out["tissue_px"][0], rest, atol=0.5, rtol=0)
+    out = env.step(_push(out.clone(), (0.0, 0.0)))["next"]
+    assert out["tracking_ok"].squeeze(-1).tolist() == [True, False]

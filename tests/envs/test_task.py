@@ -91,14 +91,14 @@ def test_check_valid_names_the_cause_and_lets_a_reset_tissue_go_on(task) -> None
 
     task.sim.reset()
     task.sim.diverged = True
-    with pytest.raises(
-        TissueSimulationError, match=r"^step 3: the physics diverged .*stiffnesses$"
-    ):
+    diverged = r"^step 3: the physics diverged .*; lower SceneConfig.timestep or the spring stiff"
+    with pytest.raises(TissueSimulationError, match=diverged + "nesses$"):
         task.check_valid("step 3")
     task.sim.reset()
     task.check_valid("step 4")
     folded = TissueTask(TissueConfig(min_area_ratio=1.5, **FAST))  # every element "folded"
-    with pytest.raises(TissueSimulationError, match=r"folded over .* or the workspace size$"):
+    folded_msg = r"folded over .*; lower SceneConfig.grip_stiffness or the workspace size$"
+    with pytest.raises(TissueSimulationError, match=folded_msg):
         folded.check_valid("step 1")
 
 
@@ -148,9 +148,10 @@ def test_inclusion_centres_cover_the_interior_and_only_the_interior() -> None:
 def test_grasp_jitter_moves_each_grasp_by_whole_nodes_both_ways() -> None:
     """With ``grasp_jitter_nodes=1`` each grasp point moves by -1, 0 or +1 lattice node along
     each axis, per episode and per arm, and the wrists' rest pixels and workspace squares move
-    with it (a workspace left at the old grasp would let the wrists leave their squares)."""
+    with it (a workspace left at the old grasp would let the wrists leave their squares). An
+    inclusion is placed on the jittered sheet too."""
     base = TissueConfig(**FAST)
-    task = TissueTask(dataclasses.replace(base, grasp_jitter_nodes=1))
+    task = TissueTask(dataclasses.replace(base, grasp_jitter_nodes=1, inclusion_radius_frac=0.1))
     nx, ny = base.scene.nodes
     grasp = np.array(base.scene.grasp_uv)
     steps = []
@@ -159,6 +160,7 @@ def test_grasp_jitter_moves_each_grasp_by_whole_nodes_both_ways() -> None:
         shift = (np.array(task.sim.scene.grasp_uv) - grasp) * [nx - 1, ny - 1]
         np.testing.assert_allclose(shift, np.round(shift), atol=1e-9)
         steps.append(np.round(shift))
+        assert task.inclusion_uv is not None
         fresh = TissueSim(task.sim.scene)
         np.testing.assert_allclose(task.rest_wrist_px, fresh.wrist_px())
         np.testing.assert_allclose(task.rest_tissue_px, fresh.tissue_px())
