@@ -166,6 +166,9 @@ def test_by_default_a_progress_bar_is_shown_and_the_summary_printed(tmp_path, ca
 
     real = tqdm.auto.tqdm  # drawn at every update, not on tqdm's timer
     monkeypatch.setattr(tqdm.auto, "tqdm", lambda **kw: real(**kw, mininterval=0, miniters=1))
+    # No monitor thread: a process forked after one started (mutmut's workers) hangs joining
+    # the parent's thread when its own last bar closes.
+    monkeypatch.setattr(real, "monitor_interval", 0)
     a = _record(tmp_path / "a.mkv", _still(5))
     b = _record(tmp_path / "b.mkv", _still(6))
     summary = load_demonstrations([a, b])
