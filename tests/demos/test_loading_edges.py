@@ -187,6 +187,9 @@ def test_the_summary_lists_every_file_with_its_drops_by_reason(tmp_path):
     for i in range(7, 11):
         bad[i] = TISSUE + [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [25.0, 0.0]]  # leap at 7
     bad_path = _record(tmp_path / "bad.mkv", bad)
+    assert str(_load(clean)).splitlines()[0] == (
+        "1 demonstration(s): 11 frames read, 10 transitions kept, 0 dropped"
+    )
     summary = _load([clean, bad_path], max_jump_px=20.0)
     assert str(summary).splitlines() == [
         "2 demonstration(s): 22 frames read, 16 transitions kept, 4 dropped (occluded: 2, swap: 2)",
@@ -208,8 +211,12 @@ def test_files_of_one_task_load_together_and_of_two_tasks_are_refused(tmp_path):
 
 
 def test_a_missing_file_says_so_and_a_bag_is_read_as_a_bag_whatever_its_case(tmp_path):
-    """``.bag`` (any case) is read as a ROS bag, with the same transitions as its video."""
+    """No file at all, or a missing one, is refused in words; ``.bag`` (any case) is read as a
+    ROS bag, with the same transitions as its video."""
     from tissuerl.demos import demo_to_bag
+
+    with pytest.raises(ValueError, match=r"^load_demonstrations needs at least one file$"):
+        _load([])
 
     missing = tmp_path / "missing.mkv"
     with pytest.raises(DemoError) as err:
