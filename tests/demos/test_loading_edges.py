@@ -8,6 +8,7 @@ second. ``test_loading.py`` checks the round trip against the simulator's truth.
 from __future__ import annotations
 
 import re
+import threading
 
 import numpy as np
 import pytest
@@ -166,9 +167,10 @@ def test_by_default_a_progress_bar_is_shown_and_the_summary_printed(tmp_path, ca
 
     real = tqdm.auto.tqdm  # drawn at every update, not on tqdm's timer
     monkeypatch.setattr(tqdm.auto, "tqdm", lambda **kw: real(**kw, mininterval=0, miniters=1))
-    # No monitor thread: a process forked after one started (mutmut's workers) hangs joining
-    # the parent's thread when its own last bar closes.
+    # Neither tqdm's monitor thread nor its cross-process lock (a semaphore shared with every
+    # forked process): mutmut's forked workers hang on either once another process holds it.
     monkeypatch.setattr(real, "monitor_interval", 0)
+    monkeypatch.setattr(real, "_lock", threading.RLock(), raising=False)
     a = _record(tmp_path / "a.mkv", _still(5))
     b = _record(tmp_path / "b.mkv", _still(6))
     summary = load_demonstrations([a, b])
