@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import re
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from tissuerl.demos import DemoError, Demonstration, DemoRecorder, load_demonstrations
@@ -255,3 +257,36 @@ def test_track_demonstration_checks_each_frame_and_counts_progress(tmp_path):
     with pytest.raises(DemoError) as err:
         track_demonstration([frames[0], small], meta, path=path)
     assert str(err.value) == f"{path}: frame 1 is 200x100, the sidecar says 644x482"
+
+
+def _transitions(n: int = 3) -> TensorDict:
+    from tissuerl.demos.loading import KEYS
+
+    td = TensorDict({}, batch_size=[n])
+    for key in KEYS:
+        td.set(key, torch.zeros(n, 4 if "tissue_px" in key else 2, 2))
+    return td
+
+
+@pytest.mark.parametrize("key", ["tissue_px", ("next", "robot_px")])
+def test_the_last_check_refuses_non_finite_or_misshapen_transitions(key) -> None:
+    """The last guard before transitions reach a buffer: a NaN (a marker never seen) names the
+    file, or every file when several were loaded, and a transition of the wrong type or shape
+    is an internal error; a model trained on either would learn NaNs or mislabelled axes."""
+    from tissuerl.demos.loading import FileSummary, _validate
+
+    one = [FileSummary(Path("a.mkv"), 10, 2, 3, {})]
+    two = [*one, FileSummary(Path("b.mkv"), 10, 2, 3, {})]
+    _validate(_transitions(), one)  # finite, float32, [N, X, 2]: accepted
+    td = _transitions()
+    td.get(key)[1, 0, 0] = float("nan")
+    with pytest.raises(DemoError, match=rf"^a\.mkv: non-finite {re.escape(str(key))} in kept") as e:
+        _validate(td, one)
+    assert e.value.path == Path("a.mkv")
+    with pytest.raises(DemoError, match=r"^a\.mkv, b\.mkv: non-finite"):
+        _validate(td, two)
+    for bad in (torch.zeros(3, 4, 2, dtype=torch.float64), torch.zeros(3, 8), torch.zeros(3, 4, 3)):
+        td = _transitions()
+        td.set(key, bad)
+        with pytest.raises(RuntimeError, match=r"^internal error: transitions\["):
+            _validate(td, one)
