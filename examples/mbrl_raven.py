@@ -65,7 +65,11 @@ def make_env(args: argparse.Namespace, **kwargs):
         from tissuerl.hardware.env import make_ros_env
 
         show_warnings()
-        limits = FaultLimits(pause_timeout_s=args.pause_timeout)
+        limits = FaultLimits(
+            pause_timeout_s=args.pause_timeout,
+            state_stale_s=args.state_stale,
+            camera_stale_s=args.camera_stale,
+        )
         config = TaskSpec.of(task_entry(args.task).config)
         return make_ros_env(ros_config(args), config, fault_limits=limits)
     raise SystemExit(f"unknown backend {args.backend!r}; this build offers: sim, ros")
@@ -149,6 +153,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=FaultLimits.pause_timeout_s,
         metavar="S",
         help="ros: the run pauses while the pedal is up and stops after this many seconds",
+    )
+    p.add_argument(
+        "--state-stale",
+        type=float,
+        default=FaultLimits.state_stale_s,
+        metavar="S",
+        help="ros: no /ravenstate for this many seconds stops the run (a dead robot node)",
+    )
+    p.add_argument(
+        "--camera-stale",
+        type=float,
+        default=FaultLimits.camera_stale_s,
+        metavar="S",
+        help="ros: no camera frame for this many seconds stops the run (a stopped camera)",
     )
     return p
 

@@ -38,6 +38,9 @@ BUDGET = (
     "--candidates", "200", "--horizon", "3", "--pretrain-steps", "300",
     "--max-actions", "40", "--threads", "1", "--no-progress",
     "--target-seed", "1001", "--seed", "0",
+    # Two test workers on 2 cores can starve the fake Raven's loop past the 2 s defaults; the
+    # faults injected below stop the state or the camera for 30 s, well past these.
+    "--state-stale", "8", "--camera-stale", "8",
 )  # fmt: skip
 
 

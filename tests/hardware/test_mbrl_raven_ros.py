@@ -16,13 +16,16 @@ SCRIPT = Path(__file__).resolve().parents[2] / "examples" / "mbrl_raven.py"
 # The example starts in seconds on an idle machine but can take longer than the robot's 5 s
 # heartbeat timeout on a loaded one: the operator's pedal stays down meanwhile.
 PEDAL_HELD = ("--heartbeat-timeout", "600")
+# Two test workers on 2 cores can starve the fake Raven's loop past the 2 s stale defaults.
+LOADED = ("--state-stale", "8", "--camera-stale", "8")
 
 
 def run_example(args: list[str], master: str, timeout: float) -> subprocess.CompletedProcess:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     env.pop("ROS_MASTER_URI", None)  # the option, not the environment, names the master
     return subprocess.run(
-        [sys.executable, str(SCRIPT), "--backend", "ros", "--ros-master-uri", master, *args],
+        [sys.executable, str(SCRIPT), "--backend", "ros", "--ros-master-uri", master]
+        + [*LOADED, *args],
         capture_output=True,
         text=True,
         timeout=timeout,
