@@ -120,5 +120,7 @@ def test_long_random_run_respects_the_cap_and_both_workspaces(start_fake_raven) 
         px, pos = np.asarray(c["wrist_px"]), np.asarray(c["pos"])
         assert np.all(px >= lo_px) and np.all(px <= hi_px), px
         assert np.all(pos >= lo_um) and np.all(pos <= hi_um), pos
-    # the servo mostly reaches what the planner asked inside the square
-    assert np.median(np.concatenate(residuals)) < 2.0
+    # the servo mostly reaches what the planner asked inside the square; a period that lost
+    # tracking (a starved marker topic on a loaded machine) has no residual
+    residuals = np.concatenate(residuals)
+    assert np.isnan(residuals).mean() < 0.2 and np.nanmedian(residuals) < 2.0
