@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 from tissuerl.hardware.control.safety import SafetyLimits
 
@@ -54,15 +55,6 @@ def driven(start_fake_raven):
         finally:
             driver.stop.set()
             driver.join(2.0)
-
-
-def wait_for(condition, what: str, timeout_s: float = 10.0) -> None:  # noqa: ANN001
-    """Poll ``condition`` until true; the deadline only bounds a broken run, it times nothing."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
-        time.sleep(0.01)
 
 
 def moving(fake, kinds=("applied", "discarded", "dropped", "lost")) -> list:  # noqa: ANN001

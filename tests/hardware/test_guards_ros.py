@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
+from waiting import wait_for
 
 from tissuerl.hardware.control.safety import SafetyLimits
 
@@ -20,14 +21,6 @@ pytestmark = pytest.mark.ros
 WORKSPACE_PX = (((182.0, 260.0), (262.0, 340.0)), ((382.0, 260.0), (462.0, 340.0)))
 # A shared 2-core box can stall the fake's 1 kHz loop past the 50 ms default.
 NO_CAMERA = SafetyLimits(require_tracking=False, state_timeout_s=0.25)
-
-
-def wait_for(condition, timeout_s: float = 10.0, what: str = "condition") -> None:  # noqa: ANN001
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"timed out waiting for {what}")
-        time.sleep(0.01)
 
 
 def moving(fake, t0: float) -> list[dict]:  # noqa: ANN001

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from waiting import wait_for
 
 from tissuerl.hardware.control.safety import SafetyLimits
 from tissuerl.hardware.ros.messages import RunLevel
@@ -20,15 +21,6 @@ pytestmark = pytest.mark.ros
 # are about other things (the fault tests keep the default).
 NO_CAMERA = SafetyLimits(require_tracking=False, state_timeout_s=0.25)
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def wait_for(condition, what: str, timeout_s: float = 30.0) -> None:  # noqa: ANN001
-    """Poll ``condition`` until true; the deadline only bounds a broken run, it times nothing."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"timed out after {timeout_s:.0f} s waiting for {what}")
-        time.sleep(0.01)
 
 
 def received_sum(fake) -> np.ndarray:
@@ -61,9 +53,11 @@ def test_increments_carry_remainders_and_identity_rotation(start_fake_raven) -> 
             time.sleep(0.01)
         assert link.wait_idle(3.0)
         np.testing.assert_allclose(link.pending_um(), [[0, 0, 0.5], [0, 0, 0]], atol=1e-9)
-        time.sleep(0.1)
+        total = np.array([[1003, -507, 2], [-339, 0, 777]])
+        # the robot logs the last messages a few ticks after they are sent
+        wait_for(lambda: np.array_equal(received_sum(fake), total), "every micron at the robot")
     cmds = fake.commands(("applied", "dropped", "lost"))
-    np.testing.assert_array_equal(received_sum(fake), [[1003, -507, 2], [-339, 0, 777]])
+    np.testing.assert_array_equal(received_sum(fake), total)
     assert all(np.all(np.linalg.norm(c["incr"], axis=1) <= 180.0) for c in cmds)
     quats = [q for c in fake.commands() for q in c["quat"]]
     assert quats and all(q == [0.0, 0.0, 0.0, 1.0] for q in quats)
