@@ -52,3 +52,23 @@ def demo_copy(scripted, tmp_path):
     shutil.copy(src, dst)
     shutil.copy(sidecar_path(src), sidecar_path(dst))
     return Path(dst)
+
+
+def record_synthetic(path, tissue_frames, robot_frames, *, fps=2.0, control_period=0.5):
+    """A demonstration of the given marker positions drawn by the vision tests' renderer, one
+    frame per entry; a NaN row is a marker not drawn in that frame (occluded)."""
+    from tissuerl.demos import DemoRecorder
+    from tissuerl.vision import TrackerConfig
+    from tissuerl.vision.synthetic import render_scene
+
+    with DemoRecorder(
+        path,
+        fps=fps,
+        control_period=control_period,
+        classes=TrackerConfig.for_counts(len(tissue_frames[0]), len(robot_frames[0])).classes,
+        layout={"tissue": tissue_frames[0], "robot": robot_frames[0]},
+        source="synthetic",
+    ) as rec:
+        for tissue, robot in zip(tissue_frames, robot_frames, strict=True):
+            rec.write(render_scene(tissue, robot))
+    return path

@@ -9,7 +9,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from tissuerl.demos import DemoError, Demonstration, load_demonstrations
 
-from .conftest import FRAMES_PER_PERIOD, STEPS
+from .conftest import FRAMES_PER_PERIOD, STEPS, record_synthetic
 
 KEYS = ("tissue_px", "robot_px", "action", ("next", "tissue_px"), ("next", "robot_px"))
 
@@ -123,23 +123,8 @@ def test_demonstration_repr_and_frames(scripted):
 
 
 def _synthetic(path, tissue_frames, robot_frames=None):
-    """A demonstration drawn by the vision tests' renderer: one frame per control period."""
-    from tissuerl.demos import DemoRecorder
-    from tissuerl.vision import TrackerConfig
-    from tissuerl.vision.synthetic import render_scene
-
-    robot_frames = robot_frames or [SYNTH_ROBOT] * len(tissue_frames)
-    with DemoRecorder(
-        path,
-        fps=2.0,
-        control_period=0.5,
-        classes=TrackerConfig.for_counts(len(tissue_frames[0]), len(robot_frames[0])).classes,
-        layout={"tissue": tissue_frames[0], "robot": robot_frames[0]},
-        source="synthetic",
-    ) as rec:
-        for tissue, robot in zip(tissue_frames, robot_frames, strict=True):
-            rec.write(render_scene(tissue, robot))
-    return path
+    """A synthetic demonstration: one frame per control period."""
+    return record_synthetic(path, tissue_frames, robot_frames or [SYNTH_ROBOT] * len(tissue_frames))
 
 
 SYNTH_TISSUE = np.array([[250.0, 200.0], [380.0, 200.0], [300.0, 330.0], [420.0, 380.0]])

@@ -17,10 +17,11 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-from tissuerl.demos import DemoError, Demonstration, DemoRecorder, load_demonstrations
+from tissuerl.demos import DemoError, Demonstration, load_demonstrations
 from tissuerl.demos.loading import track_demonstration
-from tissuerl.vision import TrackerConfig
 from tissuerl.vision.synthetic import render_scene
+
+from .conftest import record_synthetic
 
 # Four tissue points and two wrists, far apart (no swap), listed out of raster order.
 TISSUE = np.array([[420.0, 380.0], [250.0, 200.0], [300.0, 330.0], [380.0, 200.0]])
@@ -28,22 +29,11 @@ ROBOT = np.array([[450.0, 250.0], [200.0, 420.0]])
 HIDDEN = np.array([np.nan, np.nan])
 
 
-def _record(path, tissue_frames, robot_frames=None, *, fps=2.0, control_period=0.5):
-    """A demonstration of the given marker positions, one frame per entry; a NaN row is a
-    marker not drawn in that frame (occluded)."""
+def _record(path, tissue_frames, robot_frames=None, **timing):
+    """A demonstration of the given marker positions (``record_synthetic``); the wrists stay
+    at ``ROBOT`` unless given."""
     robot_frames = [ROBOT] * len(tissue_frames) if robot_frames is None else robot_frames
-    n_robot = len(robot_frames[0])
-    with DemoRecorder(
-        path,
-        fps=fps,
-        control_period=control_period,
-        classes=TrackerConfig.for_counts(len(tissue_frames[0]), n_robot).classes,
-        layout={"tissue": tissue_frames[0], "robot": robot_frames[0]},
-        source="synthetic",
-    ) as rec:
-        for tissue, robot in zip(tissue_frames, robot_frames, strict=True):
-            rec.write(render_scene(tissue, robot))
-    return path
+    return record_synthetic(path, tissue_frames, robot_frames, **timing)
 
 
 def _still(n: int) -> list[np.ndarray]:
