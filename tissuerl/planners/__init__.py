@@ -11,6 +11,7 @@ from __future__ import annotations
 from tissuerl.planners.base import Planner
 from tissuerl.planners.cem import CEM, GaussianCEM
 from tissuerl.planners.jacobian import JacobianServo
+from tissuerl.planners.members import MemberRollout
 from tissuerl.planners.moves import MOVE_NAMES, MOVES, NUM_MOVES, move_displacements, random_moves
 from tissuerl.planners.random_shooting import RandomShooting
 from tissuerl.planners.registry import (
@@ -36,6 +37,7 @@ __all__ = [
     "JacobianServo",
     "StepSchedule",
     "CandidateRollout",
+    "MemberRollout",
     "best_prefix",
     "MOVES",
     "MOVE_NAMES",

@@ -82,6 +82,9 @@ class CEM(ShootingPlanner):
         cost_fn: task cost (default: total error, px²).
         seed: seed of the private generator.
         device: where candidates are evaluated.
+        propagation: ``"mean"`` (the model, an ensemble's mean) or ``"members"`` (trajectory
+            sampling over an ensemble's members, :class:`~tissuerl.planners.MemberRollout`).
+        risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
 
     Examples:
         >>> import torch
@@ -110,6 +113,8 @@ class CEM(ShootingPlanner):
         cost_fn: CostFn = total_error,
         seed: int | None = None,
         device: torch.device | str | None = None,
+        propagation: str = "mean",
+        risk: float = 0.0,
     ) -> None:
         self.min_prob = float(min_prob)
         self.keep_elites = bool(keep_elites)
@@ -127,6 +132,8 @@ class CEM(ShootingPlanner):
             cost_fn=cost_fn,
             seed=seed,
             device=device,
+            propagation=propagation,
+            risk=risk,
         )
         self.probs: torch.Tensor | None = None
         self.last_moves: torch.Tensor | None = None
@@ -229,6 +236,9 @@ class GaussianCEM(ShootingPlanner):
         cost_fn: task cost (default: total error, px²).
         seed: seed of the private generator.
         device: where candidates are evaluated.
+        propagation: ``"mean"`` (the model, an ensemble's mean) or ``"members"`` (trajectory
+            sampling over an ensemble's members, :class:`~tissuerl.planners.MemberRollout`).
+        risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
 
     Examples:
         >>> import torch
@@ -256,6 +266,8 @@ class GaussianCEM(ShootingPlanner):
         cost_fn: CostFn = total_error,
         seed: int | None = None,
         device: torch.device | str | None = None,
+        propagation: str = "mean",
+        risk: float = 0.0,
     ) -> None:
         if max_step_px <= 0:
             raise ValueError(f"max_step_px must be positive, got {max_step_px}")
@@ -281,6 +293,8 @@ class GaussianCEM(ShootingPlanner):
             cost_fn=cost_fn,
             seed=seed,
             device=device,
+            propagation=propagation,
+            risk=risk,
         )
         self.mean: torch.Tensor | None = None
         self.std: torch.Tensor | None = None

@@ -44,6 +44,9 @@ class RandomShooting(ShootingPlanner):
         cost_fn: ``(tissue_px, target_px) -> cost``, default the env's total error in px².
         seed: seed of the planner's private generator (same seed, same plans).
         device: where candidates are evaluated.
+        propagation: ``"mean"`` (the model, an ensemble's mean) or ``"members"`` (trajectory
+            sampling over an ensemble's members, :class:`~tissuerl.planners.MemberRollout`).
+        risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
 
     Examples:
         >>> import torch
@@ -67,6 +70,8 @@ class RandomShooting(ShootingPlanner):
         cost_fn: CostFn = total_error,
         seed: int | None = None,
         device: torch.device | str | None = None,
+        propagation: str = "mean",
+        risk: float = 0.0,
     ) -> None:
         if num_candidates < 1:
             raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
@@ -79,6 +84,8 @@ class RandomShooting(ShootingPlanner):
             cost_fn=cost_fn,
             seed=seed,
             device=device,
+            propagation=propagation,
+            risk=risk,
         )
         self.last_moves: torch.Tensor | None = None
         self._digits: tuple[torch.Tensor, torch.Tensor] | None = None

@@ -7,12 +7,13 @@ model-free planner), the wrists' workspace and one :class:`PlannerSettings`.
 Examples:
     >>> from tissuerl.planners import list_planners
     >>> list_planners()
-    ['cem', 'jacobian', 'random']
+    ['cem', 'jacobian', 'pets', 'pets-cem', 'random']
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import torch
@@ -51,6 +52,8 @@ class PlannerSettings:
             variable schedule (5 / 2 / 1 px).
         max_step_px: the env's action bound, pixels (a model-free servo's step limit).
         seed: seed of the planner's sampling.
+        risk: weight of an ensemble's disagreement in the cost, for the planners that
+            propagate every member (``"pets"``, ``"pets-cem"``): > 0 averse, < 0 seeking.
     """
 
     num_candidates: int = 10_000
@@ -58,6 +61,7 @@ class PlannerSettings:
     step_px: float | StepSchedule | None = None
     max_step_px: float = 10.0
     seed: int | None = None
+    risk: float = 0.0
 
     def __post_init__(self) -> None:
         if self.num_candidates < 1 or self.horizon < 1:
@@ -76,12 +80,16 @@ class PlannerEntry:
         build: ``(model, workspace_px, settings) -> Planner``.
         uses_model: False for a model-free planner (the loops then learn nothing).
         description: one line for listings and ``--help``.
+        ensemble: its model must be an ensemble (callers build a
+            :class:`~tissuerl.models.TissueDynamicsEnsemble`, see
+            :func:`tissuerl.training.builders.make_learner_parts`).
     """
 
     name: str
     build: Builder
     uses_model: bool = True
     description: str = ""
+    ensemble: bool = False
 
 
 _PLANNERS: Registry[PlannerEntry] = Registry(
@@ -95,14 +103,15 @@ def register_planner(
     *,
     uses_model: bool = True,
     description: str = "",
+    ensemble: bool = False,
     overwrite: bool = False,
 ) -> PlannerEntry:
-    """Register a planner builder under ``name``.
+    """Register a planner builder under ``name`` (fields as :class:`PlannerEntry`).
 
     Raises:
         ValueError: ``name`` is taken (pass ``overwrite=True``).
     """
-    entry = PlannerEntry(name, build, uses_model, description)
+    entry = PlannerEntry(name, build, uses_model, description, ensemble)
     return _PLANNERS.add(name, entry, overwrite=overwrite)
 
 
@@ -136,9 +145,19 @@ def make_planner(
         workspace_px: per-arm wrist squares ``[A, 2, 2]`` pixels.
         settings: per-run settings (default :class:`PlannerSettings`).
         **fields: fields of :class:`PlannerSettings` replacing those of ``settings``.
+
+    Raises:
+        ValueError: a ``risk`` for a planner without a risk term.
     """
     settings = dataclasses.replace(settings or PlannerSettings(), **fields)
-    return planner_entry(name).build(model, workspace_px, settings)
+    entry = planner_entry(name)
+    if settings.risk != 0.0 and not entry.ensemble:
+        ensembles = [n for n in list_planners() if planner_entry(n).ensemble]
+        raise ValueError(
+            f"planner {name!r} has no risk term (risk={settings.risk}); the planners over an "
+            f"ensemble's members have one: {', '.join(ensembles)}"
+        )
+    return entry.build(model, workspace_px, settings)
 
 
 def parse_step(step: str | float | None) -> float | StepSchedule:
@@ -150,7 +169,7 @@ def parse_step(step: str | float | None) -> float | StepSchedule:
     return float(step)
 
 
-def _random(model, workspace_px, s: PlannerSettings) -> Planner:
+def _random(model, workspace_px, s: PlannerSettings, propagation: str = "mean") -> Planner:
     return RandomShooting(
         model,
         num_candidates=s.num_candidates,
@@ -158,10 +177,12 @@ def _random(model, workspace_px, s: PlannerSettings) -> Planner:
         step_px=s.step_px,
         workspace_px=workspace_px,
         seed=s.seed,
+        propagation=propagation,
+        risk=s.risk,
     )
 
 
-def _cem(model, workspace_px, s: PlannerSettings) -> Planner:
+def _cem(model, workspace_px, s: PlannerSettings, propagation: str = "mean") -> Planner:
     # CEM refines its sampling: a fifth of the random-shooting budget per iteration.
     return CEM(
         model,
@@ -170,6 +191,8 @@ def _cem(model, workspace_px, s: PlannerSettings) -> Planner:
         step_px=s.step_px,
         workspace_px=workspace_px,
         seed=s.seed,
+        propagation=propagation,
+        risk=s.risk,
     )
 
 
@@ -184,4 +207,16 @@ register_planner("random", _random, description="the paper's random shooting wit
 register_planner("cem", _cem, description="cross-entropy method over the discrete moves")
 register_planner(
     "jacobian", _jacobian, uses_model=False, description="model-free image-Jacobian servo"
+)
+register_planner(
+    "pets",
+    functools.partial(_random, propagation="members"),
+    ensemble=True,
+    description="random shooting over every ensemble member, with a risk term (PETS)",
+)
+register_planner(
+    "pets-cem",
+    functools.partial(_cem, propagation="members"),
+    ensemble=True,
+    description="CEM over every ensemble member, with a risk term",
 )

@@ -16,10 +16,14 @@ from torch import nn
 from tissuerl.costs import total_error
 from tissuerl.models.dynamics import ACTIVATIONS
 
-__all__ = ["CandidateRollout", "CostFn", "best_prefix", "workspace_bounds"]
+__all__ = ["CandidateRollout", "CostFn", "StepHook", "best_prefix", "workspace_bounds"]
 
 #: A task cost: ``(tissue_px [..., P, 2], target_px [..., P, 2]) -> [...]``, lower is better.
 CostFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+#: Called after each predicted step ``h`` with the tissue's error from the target,
+#: ``T - target`` as ``[2P, B*N]`` (rows ``p*2 + c``, columns ``b*N + n``). It may read the
+#: error, not keep it: the fast path updates it in place at the next step.
+StepHook = Callable[[int, torch.Tensor], None]
 
 
 def workspace_bounds(
@@ -71,6 +75,9 @@ class CandidateRollout:
         cost_fn: the task cost, by default the env's own :func:`tissuerl.costs.total_error`.
         workspace_px: ``[A, 2, 2]`` (or ``[B, A, 2, 2]``) per-arm ``[[u_min, v_min],
             [u_max, v_max]]``; ``None`` leaves the wrists unbounded.
+        buffers: the fast path's kept buffers, shared with other rollouts that run one after
+            another on models of one shape (an ensemble's members,
+            :class:`~tissuerl.planners.members.MemberRollout`); ``None``: its own.
     """
 
     def __init__(
@@ -79,11 +86,12 @@ class CandidateRollout:
         *,
         cost_fn: CostFn = total_error,
         workspace_px: torch.Tensor | None = None,
+        buffers: dict | None = None,
     ) -> None:
         self.model = model
         self.cost_fn = cost_fn
         self.workspace_px = workspace_px
-        self._buffers: dict[tuple, dict] = {}
+        self._buffers: dict[tuple, dict] = {} if buffers is None else buffers
         self._weights_key: tuple | None = None
         self._weights: tuple | None = None
         self._tensors: list[torch.Tensor] | None = None
@@ -154,7 +162,9 @@ class CandidateRollout:
         self._buffers[key] = bufs
         return bufs
 
-    def _fused(self, tissue, robot, target, disp, bounds, max_step_px, step) -> torch.Tensor:
+    def _fused(
+        self, tissue, robot, target, disp, bounds, max_step_px, step, on_step
+    ) -> torch.Tensor:
         r, horizon, batch, n = disp.shape
         s = tissue.shape[-2] * 2
         w_now, w_t, w_next, b1, rest, act_ = self._fused_weights(r)
@@ -216,6 +226,8 @@ class CandidateRollout:
             else:  # an affine model: the first layer is the velocity
                 torch.mm(firsts[h % 2], window, out=sq)
                 error.add_(sq)
+            if on_step is not None:
+                on_step(h, error)
             if fast_cost:  # total_error: the sum of squares, as a product with ones
                 torch.mul(error, error, out=sq)
                 torch.mm(ones, sq, out=cost_h)
@@ -226,7 +238,7 @@ class CandidateRollout:
         return cost
 
     # -- generic path ----------------------------------------------------------------------
-    def _generic(self, tissue, robot, target, disp, bounds) -> torch.Tensor:
+    def _generic(self, tissue, robot, target, disp, bounds, on_step) -> torch.Tensor:
         r, horizon, batch, n = disp.shape
         a, p = r // 2, tissue.shape[-2]
         tis = tissue[:, None].expand(batch, n, p, 2).reshape(batch * n, p, 2)
@@ -242,6 +254,9 @@ class CandidateRollout:
                 new_rob = torch.maximum(torch.minimum(new_rob, hi), lo)
             tis = tis + self.model.velocity(tis, rob, new_rob - rob)
             rob = new_rob
+            if on_step is not None:
+                error = tis.view(batch, n, p, 2) - target[:, None]
+                on_step(h, error.reshape(batch * n, 2 * p).T)
             costs.append(self.cost_fn(tis.view(batch, n, p, 2), target[:, None]))
         return torch.stack(costs)
 
@@ -254,6 +269,7 @@ class CandidateRollout:
         *,
         max_step_px: float | None = None,
         step_px: torch.Tensor | None = None,
+        on_step: StepHook | None = None,
     ) -> torch.Tensor:
         """Predicted cost after each prefix of each candidate.
 
@@ -267,6 +283,7 @@ class CandidateRollout:
                 one (saves a pass over the candidates when deciding where clamping can matter).
             step_px: ``[B]`` pixels per unit of ``displacement`` in each env (saves the caller
                 a pass scaling the candidates); ``None`` means displacements are in pixels.
+            on_step: a :data:`StepHook` called with the predicted error after every step.
 
         Returns:
             ``cost[h, b, n]`` after applying steps ``0..h`` of candidate ``n`` in env ``b``,
@@ -282,11 +299,18 @@ class CandidateRollout:
         with torch.inference_mode():
             if hasattr(self.model, "fused_layers"):
                 return self._fused(
-                    tissue_px, robot_px, target_px, displacement, bounds, max_step_px, step_px
+                    tissue_px,
+                    robot_px,
+                    target_px,
+                    displacement,
+                    bounds,
+                    max_step_px,
+                    step_px,
+                    on_step,
                 )
             if step_px is not None:
                 displacement = displacement * step_px.view(1, 1, batch, 1)
-            return self._generic(tissue_px, robot_px, target_px, displacement, bounds)
+            return self._generic(tissue_px, robot_px, target_px, displacement, bounds, on_step)
 
     def _workspace_bounds(self, batch: int, num_arms: int, device) -> tuple | None:
         source, key, bounds = self._bounds

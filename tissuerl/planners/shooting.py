@@ -7,10 +7,15 @@ from torch import nn
 
 from tissuerl.costs import total_error
 from tissuerl.planners.base import Planner
+from tissuerl.planners.members import MemberRollout, members_of
 from tissuerl.planners.rollout import CandidateRollout, CostFn
 from tissuerl.planners.schedule import StepSchedule, as_step_schedule
 
-__all__ = ["ShootingPlanner", "make_generator"]
+__all__ = ["PROPAGATIONS", "ShootingPlanner", "make_generator"]
+
+#: How candidates are predicted: ``"mean"`` by the model (an ensemble's mean as one model),
+#: ``"members"`` by every member of an ensemble (trajectory sampling, :class:`MemberRollout`).
+PROPAGATIONS = ("mean", "members")
 
 
 def make_generator(seed: int | None, device: torch.device) -> torch.Generator:
@@ -39,6 +44,13 @@ class ShootingPlanner(Planner):
         cost_fn: task cost.
         seed: seed of the private generator.
         device: where candidates are evaluated.
+        propagation: one of :data:`PROPAGATIONS`; ``"members"`` needs an ensemble.
+        risk: with ``"members"``, the weight of the members' disagreement in the cost
+            (> 0 averse, < 0 seeking; :mod:`tissuerl.planners.members`).
+
+    Raises:
+        ValueError: an unknown propagation, ``"members"`` without an ensemble, or a risk
+            without ``"members"`` (the mean alone has no disagreement to weigh).
     """
 
     def __init__(
@@ -51,10 +63,21 @@ class ShootingPlanner(Planner):
         cost_fn: CostFn,
         seed: int | None,
         device: torch.device | str | None,
+        propagation: str = "mean",
+        risk: float = 0.0,
     ) -> None:
         super().__init__(device=device)
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
+        if propagation not in PROPAGATIONS:
+            raise ValueError(f"propagation must be one of {PROPAGATIONS}, got {propagation!r}")
+        if propagation == "members":
+            members_of(model)  # raises for a single model
+        elif risk != 0.0:
+            raise ValueError(
+                f"risk={risk} needs propagation='members': the mean has no disagreement"
+            )
+        self.propagation, self.risk = propagation, float(risk)
         self.model = model.to(self.device)
         self.horizon = int(horizon)
         self.step_schedule = as_step_schedule(StepSchedule() if step_px is None else step_px)
@@ -66,7 +89,12 @@ class ShootingPlanner(Planner):
 
     def _make_runtime(self) -> None:
         ws = None if self.workspace_px is None else self.workspace_px.to(self.device, torch.float32)
-        self.rollout = CandidateRollout(self.model, cost_fn=self.cost_fn, workspace_px=ws)
+        if self.propagation == "members":
+            self.rollout = MemberRollout(
+                self.model, cost_fn=self.cost_fn, workspace_px=ws, risk=self.risk
+            )
+        else:
+            self.rollout = CandidateRollout(self.model, cost_fn=self.cost_fn, workspace_px=ws)
         self.generator = make_generator(self.seed, self.device)
 
     def to(self, *args, **kwargs):
