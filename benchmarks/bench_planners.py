@@ -4,13 +4,17 @@ Times one planning call (one control period) at the paper's robot settings (10,0
 H = 12) and simulation settings (5,000, H = 5) over the default ``TissueDynamics``; beside it,
 torchrl's ``CEMPlanner`` with ``optim_steps=1`` (one round of sampling and scoring, i.e.
 random shooting) and the same candidates, horizon and network over a ``ModelBasedEnvBase``.
+Then the uncertainty-aware planner at the robot settings: a ``TissueDynamicsEnsemble`` of
+K = 5 by its mean (one fused network) and by trajectory sampling over its members, without
+and with the risk term, each beside the single model's figure of the same run.
 Prints the medians, their ratio and the peak resident memory added by our planner.
 
 Run:  python benchmarks/bench_planners.py            (2 threads, as on the target machine)
       python benchmarks/bench_planners.py --threads 1 --repeats 50
 Goals (2-core machine): RandomShooting median <= 5 ms at 10,000 x 12, >= 4x faster than the
-torchrl path, < 200 MB added. Timings on a shared machine vary: the load average is printed,
-and "cpu" is the process CPU time per call (all threads). On a busy machine OpenMP threads
+torchrl path, < 200 MB added; trajectory sampling over K = 5 members <= 15 ms at 10,000 x 12.
+Timings on a shared machine vary: the load average is printed, and "cpu" is the process CPU
+time per call (all threads). On a busy machine OpenMP threads
 spin against other processes; ``OMP_WAIT_POLICY=PASSIVE python benchmarks/...`` helps there.
 """
 
@@ -30,7 +34,7 @@ from torchrl.envs.model_based import ModelBasedEnvBase
 from torchrl.modules.planners import CEMPlanner
 
 from tissuerl.costs import total_error
-from tissuerl.models import TissueDynamics
+from tissuerl.models import TissueDynamics, TissueDynamicsEnsemble
 from tissuerl.planners import RandomShooting
 
 P, A = 4, 2
@@ -97,6 +101,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--torchrl-repeats", type=int, default=5)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--members", type=int, default=5, help="ensemble size K")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
@@ -110,22 +115,22 @@ def main(argv: list[str] | None = None) -> None:
 
     results = {}
     base_rss = peak_rss_mb()
-    for n, h in [(10_000, 12), (5_000, 5)]:
-        planner = RandomShooting(
-            model,
-            num_candidates=n,
-            horizon=h,
-            step_px=5.0,
-            workspace_px=WORKSPACE,
-            seed=0,
-            device=dev,
-        )
 
-        def call(planner=planner):
+    def time_planner(world, n, h, **kw):
+        """The planner over ``world`` and its wall and CPU seconds per call."""
+        planner = RandomShooting(
+            world, num_candidates=n, horizon=h, step_px=5.0, workspace_px=WORKSPACE, seed=0,
+            device=dev, **kw,
+        )  # fmt: skip
+
+        def call():
             planner.plan(*obs)
             sync()
 
-        t, cpu = timed(call, args.repeats)
+        return planner, *timed(call, args.repeats)
+
+    for n, h in [(10_000, 12), (5_000, 5)]:
+        planner, t, cpu = time_planner(model, n, h)
         results[(n, h)] = t
         print(
             f"RandomShooting N={n:>6} H={h:>2}: median {statistics.median(t) * 1e3:7.2f} ms  "
@@ -134,6 +139,20 @@ def main(argv: list[str] | None = None) -> None:
         )
     added = peak_rss_mb() - base_rss
     print(f"peak resident memory added by RandomShooting: {added:.1f} MB")
+
+    single = statistics.median(results[(10_000, 12)])
+    ensemble = TissueDynamicsEnsemble(args.members, P, A, seed=0, device=dev)
+    for label, kw in [
+        ("mean", {}),
+        ("members", {"propagation": "members"}),
+        ("members, risk 1", {"propagation": "members", "risk": 1.0}),
+    ]:
+        _, t, _ = time_planner(ensemble, 10_000, 12, **kw)
+        print(
+            f"ensemble K={args.members} ({label:>15}) N= 10000 H=12: median "
+            f"{statistics.median(t) * 1e3:7.2f} ms  min {min(t) * 1e3:6.2f} ms  "
+            f"= {statistics.median(t) / single:4.1f}x the single model"
+        )
 
     if dev.type == "cpu":
         env = TissueModelEnv(TissueDynamics(P, A, seed=0, out_key="tissue_px"))

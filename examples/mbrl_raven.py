@@ -34,6 +34,7 @@ cause and what to check, and exits with status 3 (``EXIT_ROBOT_FAULT``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import logging
@@ -133,6 +134,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--horizon", type=int, default=PlannerSettings.horizon, help="MPC horizon H")
     p.add_argument("--step", default="variable", help="'variable', 'robot' (8/4 px) or pixels")
+    p.add_argument(
+        "--members",
+        type=int,
+        default=None,
+        help="world-model ensemble size (default: 5 for the pets planners, else 1)",
+    )
+    p.add_argument(
+        "--risk",
+        type=float,
+        default=PlannerSettings.risk,
+        help="pets planners: weight of the members' disagreement (> 0 averse, < 0 seeking)",
+    )
+    p.add_argument(
+        "--explore-risk",
+        type=float,
+        default=None,
+        metavar="R",
+        help="rl with a pets planner: the risk while exploring (e.g. -1 seeks disagreement)",
+    )
     p.add_argument(
         "--budget", type=int, default=MBRLConfig.exploration_actions, help="exploration (rl)"
     )
@@ -254,7 +274,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.threads:
         torch.set_num_threads(args.threads)
     from tissuerl.planners import PlannerSettings, parse_step, planner_entry
-    from tissuerl.training.builders import make_learner_parts
+    from tissuerl.training.builders import make_learner_parts, model_members
 
     t0 = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -272,14 +292,19 @@ def main(argv: list[str] | None = None) -> dict:
             target = parse_target(args.target, env.num_points)
         else:  # a reachable target, drawn by the backend (the robot drives there and back)
             target = env.sample_target(args.target_seed)
-        model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=args.seed)
+        members = model_members(args.planner, args.members)
+        model, buffers = make_learner_parts(
+            env.num_points, env.num_arms, seed=args.seed, members=members
+        )
         uses_model = planner_entry(args.planner).uses_model
         settings = PlannerSettings(
             num_candidates=args.candidates,
             horizon=args.horizon,
             max_step_px=env.task_spec.max_step_px,
             seed=args.seed,
+            risk=args.risk,
         )
+        summary.update(members=members, risk=args.risk)
         if uses_model and args.mode == "rl":
             learner = explore(args, env, model, buffers, settings, summary)
         else:
@@ -321,6 +346,9 @@ def explore(args, env, model, buffers, settings, summary: dict):
     explorer = EpsilonGreedy(
         env.num_arms, budget=mb.exploration_actions, step_px=mb.explore_step_px, seed=args.seed
     )
+    if args.explore_risk is not None:  # e.g. seek the members' disagreement while exploring
+        settings = dataclasses.replace(settings, risk=args.explore_risk)
+        summary["explore_risk"] = args.explore_risk
     xplanner = make_planner(args, model, env, settings, step_px=mb.explore_step_px)
     ckpt = Checkpointer(args.out / "checkpoint.pt", every=args.checkpoint_every)
     resume_at = None

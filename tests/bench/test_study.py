@@ -25,6 +25,8 @@ def test_method_spec_changes_a_preset_and_labels_it():
     label, m = parse_method("fig7=rl:steps=5;2;variable,snapshots=0.5;1")
     assert label == "fig7" and m.steps == (5, 2, "variable") and m.snapshots == (0.5, 1)
     assert parse_method("servo=jacobian") == ("servo", METHODS.get("jacobian"))
+    _, m = parse_method("rl-pets:members=3,risk=1.5,explore_risk=-1")
+    assert (m.mode, m.planner, m.members, m.risk, m.explore_risk) == ("rl", "pets", 3, 1.5, -1)
 
 
 @pytest.mark.parametrize(
@@ -36,6 +38,7 @@ def test_method_spec_changes_a_preset_and_labels_it():
         ("rl:budget=0", ">= 1"),
         ("rl:steps=fast", "'variable', 'robot' or pixels"),
         ("rl:snapshots=1.5", r"fractions in \(0, 1\]"),
+        ("lfd-pets:members=-1", "members >= 0"),
     ],
 )
 def test_bad_method_specs_say_what_is_wrong(spec, match):

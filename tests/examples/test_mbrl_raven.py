@@ -132,6 +132,26 @@ def test_other_planners_run_in_process(planner, tmp_path):
     check_summary(out, 4)
 
 
+def test_pets_explores_seeking_disagreement_and_plans_risk_averse(tmp_path):
+    """``--planner pets``: an ensemble of ``--members`` models is learnt, explored with
+    ``--explore-risk`` and planned over with ``--risk``; the summary says which."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import mbrl_raven
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    out = tmp_path / "pets"
+    args = [*RL, "--budget", "30", *TINY, "--planner", "pets", "--members", "3", "--risk", "1"]
+    summary = mbrl_raven.main([*args, "--explore-risk", "-1", "--no-video", "--out", str(out)])
+    assert (summary["planner"], summary["members"], summary["risk"]) == ("pets", 3, 1.0)
+    assert summary["explore_risk"] == -1.0 and summary["exploration_actions"] == 30
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert any(k.startswith("members.2.") for k in state["state"]["learner"]["model"])
+    check_summary(out, 4)
+    with pytest.raises(ValueError, match="no risk term"):
+        mbrl_raven.main([*RL, *TINY, "--risk", "1", "--no-video", "--out", str(tmp_path / "r")])
+
+
 @pytest.mark.parametrize(
     ("task", "mode"),
     [("unreachable", "lfd"), ("surface", "rl")],

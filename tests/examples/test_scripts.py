@@ -187,3 +187,23 @@ def test_task_cards_quick(tmp_path):
     assert "| `unreachable` |" in text
     for name in tasks:
         check_png(docs / "images" / "tasks" / f"{name}.png")
+
+
+def test_uncertainty_mpc(tmp_path):
+    out, study = tmp_path / "out", tmp_path / "study"
+    args = ["--budget", "60", "--explore-envs", "1", "--targets", "1", "--actions", "2"]
+    args += ["--num-demos", "1", "--pretrain-steps", "20", "--members", "2", "--tasks", "paper"]
+    args += [*TINY_MPC, "--out", str(out), "--study-dir", str(study), "--workers", "2"]
+    stdout = run("examples/uncertainty_mpc.py", args, tmp_path)
+    kinds = ["1 model", "mean of 2", "members", "members, risk 1"]
+    labels = [f"{m}, {k}" for m in ("LfD", "RL 60") for k in kinds] + ["RL 60, seek, risk 1"]
+    markdown = (out / "report.md").read_text()
+    assert markdown.strip() in stdout
+    for label in labels:
+        assert f"| {label} |" in markdown, label
+    with open(out / "report.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["method"] for r in rows] == labels
+    for name in ("error_curves.png", "success_vs_budget.png"):
+        check_png(out / name)
+    assert len(cell_files(study)) == len(labels)

@@ -122,3 +122,44 @@ def test_a_users_planner_is_listed_built_and_protected():
     finally:
         _PLANNERS._entries.pop("my-servo", None)
     assert "my-servo" not in list_planners()
+
+
+@pytest.mark.parametrize(("name", "cls", "candidates"), [("pets", RandomShooting, 300),
+                                                         ("pets-cem", CEM, 60)])  # fmt: skip
+def test_pets_planners_propagate_every_member_with_the_settings_risk(name, cls, candidates):
+    """``--planner pets`` / ``pets-cem``: trajectory sampling over an ensemble's members, the
+    settings' risk in the cost, and the entry says its model must be an ensemble."""
+    from tissuerl.models import TissueDynamicsEnsemble
+    from tissuerl.planners import MemberRollout
+
+    ens = TissueDynamicsEnsemble(3, seed=0)
+    planner = make_planner(name, ens, workspace_px=WS, num_candidates=300, risk=-0.5, seed=1)
+    assert isinstance(planner, cls) and isinstance(planner.rollout, MemberRollout)
+    assert planner.rollout.risk == -0.5 and planner.num_candidates == candidates
+    assert len(planner.rollout.members) == 3 and planner.seed == 1
+    assert planner_entry(name).ensemble and not planner_entry("random").ensemble
+    with pytest.raises(ValueError, match="ensemble"):
+        make_planner(name, TissueDynamics(seed=0), workspace_px=WS)
+
+
+@pytest.mark.parametrize("name", ["random", "cem"])
+def test_a_risk_for_a_planner_without_one_is_refused(name):
+    """A risk the planner would ignore is an error naming the planners that have one."""
+    with pytest.raises(ValueError, match=r"no risk term .* pets, pets-cem"):
+        make_planner(name, TissueDynamics(seed=0), workspace_px=WS, risk=1.0)
+
+
+def test_model_members_follow_the_planner():
+    """An ensemble of 5 for the pets planners unless asked otherwise, 1 model for the rest."""
+    from tissuerl.models import TissueDynamicsEnsemble
+    from tissuerl.training.builders import make_learner_parts, model_members
+
+    assert model_members("pets") == 5 and model_members("random") == 1
+    assert model_members("random", 3) == 3 and model_members("pets-cem", 2) == 2
+    with pytest.raises(ValueError, match="needs >= 2 model members"):
+        model_members("pets", 1)
+    with pytest.raises(ValueError, match="needs >= 1 model members"):
+        model_members("random", 0)
+    model, _ = make_learner_parts(4, 2, seed=0, members=4)
+    assert isinstance(model, TissueDynamicsEnsemble) and len(model) == 4
+    assert isinstance(make_learner_parts(4, 2, seed=0)[0], TissueDynamics)

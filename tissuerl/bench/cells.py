@@ -59,8 +59,15 @@ def make_method_planner(method: Method, model, env, seed: int, step="variable"):
     return make_planner(
         method.planner, model, workspace_px=env.workspace_px, seed=seed,
         num_candidates=method.candidates, horizon=method.horizon,
-        step_px=parse_step(step), max_step_px=env.task_spec.max_step_px,
+        step_px=parse_step(step), max_step_px=env.task_spec.max_step_px, risk=method.risk,
     )  # fmt: skip
+
+
+def method_members(method: Method) -> int:
+    """World-model members of ``method`` (its own, or its planner's default)."""
+    from tissuerl.training.builders import model_members
+
+    return model_members(method.planner, method.members or None)
 
 
 def evaluate_controller(
@@ -127,7 +134,7 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     buffer = make_buffer(100_000, seed=seed)
     summary = load_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
     env = tissuerl.make(cell.task, obs_source="state")
-    config = LfDConfig(pretrain_steps=m.pretrain_steps, seed=seed)
+    config = LfDConfig(pretrain_steps=m.pretrain_steps, members=method_members(m), seed=seed)
     pretrained = pretrained_lfd(buffer[: len(buffer)], env.num_points, env.num_arms, config)
     env.close()
 
@@ -153,14 +160,20 @@ def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     m, seed = cell.method, cell.seed
     # one thread: a cell has one CPU, the runner parallelises over cells
     env = tissuerl.make(cell.task, batch_size=[m.explore_envs], seed=seed, num_threads=1)
-    config = MBRLConfig(exploration_actions=m.budget, warmup=min(200, m.budget), seed=seed)
+    members = method_members(m)
+    config = MBRLConfig(
+        exploration_actions=m.budget, warmup=min(200, m.budget), members=members, seed=seed
+    )
     mpc = {"num_candidates": m.candidates, "horizon": m.horizon}
-    learner, snapshots = explore_with_snapshots(env, config, fractions=m.snapshots, mpc=mpc)
+    explore = {"planner": m.planner, "risk": m.explore_risk} if m.explore_risk else {}
+    learner, snapshots = explore_with_snapshots(
+        env, config, fractions=m.snapshots, mpc=mpc, **explore
+    )
     env.close()
 
     def controller(state, step):
         def make(env, i):
-            model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed)
+            model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed, members=members)
             model.load_state_dict(state)
             return make_method_planner(m, model, env, seed + i, step), None
 

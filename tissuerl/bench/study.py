@@ -73,6 +73,11 @@ class Method:
             instead of scripted ones (LfD); on a cluster, a path every node can read.
         pretrain_steps: LfD pretraining steps on the demonstrations.
         online: LfD learns online while it controls (the paper's Algorithm 2).
+        members: world-model members (an ensemble when > 1); 0: the planner's own (5 for
+            the planners over an ensemble's members, ``"pets"``, else 1).
+        risk: weight of the members' disagreement in the planner's cost (``"pets"``).
+        explore_risk: RL explores with the method's planner at this risk (< 0: seek the
+            members' disagreement) instead of the paper's random shooting over the mean.
 
     Examples:
         >>> Method(mode="rl", planner="cem", budget=1000).planner
@@ -91,6 +96,9 @@ class Method:
     demo_path: str | None = None
     pretrain_steps: int = 3000
     online: bool = True
+    members: int = 0
+    risk: float = 0.0
+    explore_risk: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("steps", "snapshots"):  # lists from JSON or TOML, or one value
@@ -108,8 +116,10 @@ class Method:
             raise StudyConfigError(f"snapshots are fractions in (0, 1], got {self.snapshots}")
         positive = ("candidates", "horizon", "budget", "explore_envs", "demos")
         bad = [n for n in positive if getattr(self, n) < 1]
-        if bad or self.pretrain_steps < 0:
-            raise StudyConfigError(f"need {', '.join(positive)} >= 1 and pretrain_steps >= 0")
+        if bad or self.pretrain_steps < 0 or self.members < 0:
+            raise StudyConfigError(
+                f"need {', '.join(positive)} >= 1 and pretrain_steps, members >= 0"
+            )
 
     def to_dict(self) -> dict:
         """The options as plain data (lists, not tuples: what JSON gives back)."""
@@ -149,6 +159,8 @@ register_method("lfd", Method(mode="lfd"))
 register_method("rl", Method(mode="rl"))
 register_method("lfd-cem", Method(mode="lfd", planner="cem"))
 register_method("rl-cem", Method(mode="rl", planner="cem"))
+register_method("lfd-pets", Method(mode="lfd", planner="pets"))
+register_method("rl-pets", Method(mode="rl", planner="pets"))
 register_method("idle", Method(mode="idle"))
 
 

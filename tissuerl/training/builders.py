@@ -8,16 +8,26 @@ from pathlib import Path
 import torch
 
 from tissuerl.data import MixedReplayBuffer, make_buffer
-from tissuerl.models import TissueDynamics
-from tissuerl.planners import PlannerSettings, StepSchedule, list_planners, parse_step
+from tissuerl.models import TissueDynamics, TissueDynamicsEnsemble
+from tissuerl.planners import (
+    PlannerSettings,
+    StepSchedule,
+    list_planners,
+    parse_step,
+    planner_entry,
+)
 from tissuerl.planners import make_planner as _make_planner
 
 __all__ = [
     "demo_files",
     "make_learner_parts",
     "make_planner",
+    "model_members",
     "parse_step",
 ]
+
+#: Ensemble size when a planner needs an ensemble and none is asked for (PETS uses 5).
+DEFAULT_MEMBERS = 5
 
 
 def make_planner(
@@ -30,10 +40,27 @@ def make_planner(
     step_px: float | StepSchedule | None = None,
     max_step_px: float = PlannerSettings.max_step_px,
     seed: int | None = None,
+    risk: float = PlannerSettings.risk,
 ):
     """A registered planner by name (:func:`tissuerl.planners.make_planner` with keywords)."""
-    settings = PlannerSettings(num_candidates, horizon, step_px, max_step_px, seed)
+    settings = PlannerSettings(num_candidates, horizon, step_px, max_step_px, seed, risk)
     return _make_planner(name, model, workspace_px=workspace_px, settings=settings)
+
+
+def model_members(planner: str, members: int | None = None) -> int:
+    """World-model members for ``planner``: ``members`` if given, else 5 for a planner over
+    an ensemble's members and 1 (the paper's single MLP) for the others.
+
+    Raises:
+        ValueError: fewer than 2 members for a planner that needs an ensemble, or < 1.
+    """
+    needs = planner_entry(planner).ensemble
+    if members is None:
+        return DEFAULT_MEMBERS if needs else 1
+    if members < 1 or (needs and members < 2):
+        least = 2 if needs else 1
+        raise ValueError(f"planner {planner!r} needs >= {least} model members, got {members}")
+    return int(members)
 
 
 def __getattr__(name: str):
@@ -49,10 +76,14 @@ def __getattr__(name: str):
 
 
 def make_learner_parts(
-    num_points: int, num_arms: int, *, seed: int, capacity: int = 100_000
-) -> tuple[TissueDynamics, MixedReplayBuffer]:
-    """The paper's world model (2 x 12 ReLU) and empty demonstration/exploration buffers."""
-    model = TissueDynamics(num_points, num_arms, seed=seed)
+    num_points: int, num_arms: int, *, seed: int, capacity: int = 100_000, members: int = 1
+) -> tuple[TissueDynamics | TissueDynamicsEnsemble, MixedReplayBuffer]:
+    """The paper's world model (2 x 12 ReLU; an ensemble of ``members`` of them when > 1) and
+    empty demonstration/exploration buffers."""
+    if members > 1:
+        model = TissueDynamicsEnsemble(members, num_points, num_arms, seed=seed)
+    else:
+        model = TissueDynamics(num_points, num_arms, seed=seed)
     buffers = MixedReplayBuffer(
         make_buffer(capacity, seed=seed + 1), make_buffer(capacity, seed=seed + 2), seed=seed + 3
     )

@@ -28,6 +28,9 @@ class MBRLConfig:
             many actions (0: fit once at warm-up).
         normalize: normalise the model's inputs and outputs (our addition; ``False`` trains
             on raw pixels as the paper does, and learns far more slowly: ``docs/results.md``).
+        members: world-model members: 1 is the paper's single MLP; more make a
+            :class:`~tissuerl.models.TissueDynamicsEnsemble` (each member trained on its own
+            minibatches), which the planners over members (``"pets"``) need.
         seed: seed of every random component of the loop.
     """
 
@@ -42,6 +45,7 @@ class MBRLConfig:
     episode_length: int = 1000
     refit_every: int = 1000
     normalize: bool = True
+    members: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -53,6 +57,8 @@ class MBRLConfig:
             raise ValueError("explore_step_px and lr must be positive")
         if self.warmup < 2 or self.train_steps_per_action < 0 or self.refit_every < 0:
             raise ValueError("need warmup >= 2, train_steps_per_action >= 0, refit_every >= 0")
+        if self.members < 1:
+            raise ValueError(f"members must be >= 1, got {self.members}")
 
 
 @dataclass(frozen=True)
@@ -71,6 +77,9 @@ class LfDConfig:
             ``success_px2``, the paper's 50).
         max_actions: give up after this many actions.
         normalize: normalise the model's inputs and outputs (fitted on the demonstrations).
+        members: world-model members: 1 is the paper's single MLP; more make a
+            :class:`~tissuerl.models.TissueDynamicsEnsemble` (each member trained on its own
+            minibatches), which the planners over members (``"pets"``) need.
         seed: seed of every random component of the loop.
     """
 
@@ -82,13 +91,14 @@ class LfDConfig:
     threshold_px2: float | None = None
     max_actions: int = 1000
     normalize: bool = True
+    members: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.pretrain_steps < 0 or self.train_steps_per_action < 0:
             raise ValueError("pretrain_steps and train_steps_per_action must be >= 0")
-        if self.batch_size < 1 or self.max_actions < 1:
-            raise ValueError("batch_size and max_actions must be positive")
+        if self.batch_size < 1 or self.max_actions < 1 or self.members < 1:
+            raise ValueError("batch_size, max_actions and members must be positive")
         if self.threshold_px2 is not None and not self.threshold_px2 > 0:
             raise ValueError(f"threshold_px2 must be positive or None, got {self.threshold_px2}")
         if self.demo_fraction is not None and not 0.0 <= self.demo_fraction <= 1.0:

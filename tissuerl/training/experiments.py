@@ -72,14 +72,21 @@ def explore_with_snapshots(
     fractions: Sequence[float] = FRACTIONS,
     mpc: dict | None = None,
     progress: bool = False,
+    planner: str = "random",
+    risk: float = 0.0,
 ) -> tuple[Learner, dict[float, dict]]:
     """Runs Algorithm 1 on ``env`` and keeps the model's state at fractions of the budget.
+
+    ``planner`` and ``risk`` are the exploiting actions' planner while exploring (e.g.
+    ``"pets"`` with ``risk < 0``: seek the members' disagreement; needs ``config.members``).
 
     Returns:
         The learner and ``{fraction: model state_dict}``.
     """
     mpc = dict(SIM_MPC if mpc is None else mpc)
-    model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=config.seed)
+    model, buffers = make_learner_parts(
+        env.num_points, env.num_arms, seed=config.seed, members=config.members
+    )
     learner = Learner.from_config(model, buffers, config)
     explorer = EpsilonGreedy(
         env.num_arms,
@@ -90,8 +97,8 @@ def explore_with_snapshots(
         seed=config.seed,
     )
     planner = make_planner(
-        "random", model, workspace_px=env.workspace_px, step_px=config.explore_step_px,
-        seed=config.seed, **mpc,
+        planner, model, workspace_px=env.workspace_px, step_px=config.explore_step_px,
+        seed=config.seed, risk=risk, **mpc,
     )  # fmt: skip
     marks = {round(f * config.exploration_actions): f for f in fractions}
     snapshots: dict[float, dict] = {}
@@ -117,14 +124,19 @@ def evaluate(
     stop_on_success: bool = True,
     mpc: dict | None = None,
     seed: int = 0,
+    planner: str = "random",
+    risk: float = 0.0,
+    members: int = 1,
 ) -> EpisodeResult:
-    """A fixed (fully exploiting) model's MPC on every target at once (``env`` batch ``[K]``)."""
+    """A fixed (fully exploiting) model's MPC on every target at once (``env`` batch ``[K]``);
+    ``members`` must be the size of the model ``model_state`` comes from."""
     mpc = dict(SIM_MPC if mpc is None else mpc)
-    model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed)
+    model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed, members=members)
     model.load_state_dict(model_state)
     planner = make_planner(
-        "random", model, workspace_px=env.workspace_px, step_px=step_px, seed=seed, **mpc
-    )
+        planner, model, workspace_px=env.workspace_px, step_px=step_px, seed=seed, risk=risk,
+        **mpc,
+    )  # fmt: skip
     return control(
         env,
         planner,
@@ -137,7 +149,9 @@ def evaluate(
 
 def pretrained_lfd(demos, num_points: int, num_arms: int, config: LfDConfig) -> Learner:
     """A learner whose demonstration buffer holds ``demos`` ``[N]``, pretrained."""
-    model, buffers = make_learner_parts(num_points, num_arms, seed=config.seed)
+    model, buffers = make_learner_parts(
+        num_points, num_arms, seed=config.seed, members=config.members
+    )
     if config.demo_fraction is not None:
         buffers.demo_fraction = config.demo_fraction
     buffers.extend_demos(demos)
@@ -155,20 +169,23 @@ def evaluate_lfd(
     max_actions: int = 150,
     mpc: dict | None = None,
     online: bool = True,
+    planner: str = "random",
+    risk: float = 0.0,
 ) -> list[EpisodeResult]:
     """Algorithm 2 on each target in turn (``env`` batch ``()``), each from the pretrained
-    state (online updates do not carry over from one target to the next)."""
+    state (online updates do not carry over from one target to the next), with ``planner``."""
     mpc = dict(SIM_MPC if mpc is None else mpc)
     results = []
     for i, target in enumerate(targets):
         learner = copy.deepcopy(pretrained)
-        planner = make_planner(
-            "random", learner.model, workspace_px=env.workspace_px, seed=config.seed + i, **mpc
-        )
+        mpc_i = make_planner(
+            planner, learner.model, workspace_px=env.workspace_px, seed=config.seed + i,
+            risk=risk, **mpc,
+        )  # fmt: skip
         results.append(
             control(
                 env,
-                planner,
+                mpc_i,
                 max_actions=max_actions,
                 threshold_px2=config.threshold_px2,
                 target_px=target,
