@@ -99,7 +99,9 @@ def memory(cells: int) -> dict:
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, __file__, "--memory-driver", out, "--cells", str(cells)]
         t0 = time.perf_counter()
-        res = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:  # say why, not only that it failed
+            raise RuntimeError(f"the memory driver exited {res.returncode}:\n{res.stderr[-3000:]}")
         wall = time.perf_counter() - t0
         on_disk = sum(p.stat().st_size for p in (Path(out) / "cells").glob("*.json"))
     out = json.loads(res.stdout.strip().splitlines()[-1])
