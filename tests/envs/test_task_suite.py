@@ -42,15 +42,16 @@ def test_the_paper_task_is_exactly_todays() -> None:
 
 @pytest.mark.parametrize("name", BUILTIN)
 def test_every_planner_drives_every_task(name: str) -> None:
-    """Each registered planner (model-based ones with an untrained model) makes moves the
-    task accepts, within its workspace."""
-    from tissuerl.models import TissueDynamics
+    """Each registered planner (model-based ones with an untrained model, an ensemble for
+    those that need one) makes moves the task accepts, within its workspace."""
     from tissuerl.planners import PlannerSettings, list_planners, make_planner, planner_entry
+    from tissuerl.training.builders import make_learner_parts, model_members
 
     env = tissuerl.make(name, seed=5, obs_source="state")
     settings = PlannerSettings(num_candidates=64, horizon=3, seed=0)
     for planner_name in list_planners():
-        model = TissueDynamics(env.num_points, env.num_arms, seed=0)
+        members = model_members(planner_name)
+        model, _ = make_learner_parts(env.num_points, env.num_arms, seed=0, members=members)
         model = model if planner_entry(planner_name).uses_model else None
         planner = make_planner(
             planner_name, model, workspace_px=env.workspace_px, settings=settings
