@@ -210,9 +210,12 @@ def test_pedal_up_past_the_pause_timeout_stops_the_run(run_example) -> None:
 
 
 def test_pedal_up_then_down_pauses_and_the_run_finishes_the_task(run_example) -> None:
-    # enough demonstrations and planning to finish the task (the options' last value counts)
+    # enough demonstrations and planning to finish the task (the options' last value counts).
+    # The example's own 150 actions: learning from two short demonstrations tracked in real
+    # time varies with the machine's load, and one loaded run was still converging at 60
+    # (58 px² and falling); the run stops at success, so a quick one stays quick.
     learn = ("--num-demos", "2", "--demo-steps", "24", "--pretrain-steps", "1000",
-             "--horizon", "5", "--candidates", "1000", "--max-actions", "60")  # fmt: skip
+             "--horizon", "5", "--candidates", "1000", "--max-actions", "150")  # fmt: skip
     run, fake, rng = run_example("pedal_resume", *learn, "--pause-timeout", "120", "--no-video")
     k = inject_in_mpc(run, fake, rng, {"pedal": "up"})
     run.wait_for("the pause", lambda: "pedal up: paused" in run.tail())
