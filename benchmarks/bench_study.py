@@ -51,7 +51,7 @@ def speed_up(quick: bool, idle_cells: int) -> dict:
     out = {}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
         start = time.perf_counter() - t0
         try:
             with tempfile.TemporaryDirectory() as tmp:

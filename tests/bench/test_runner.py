@@ -28,7 +28,7 @@ ray = pytest.importorskip("ray")
 @pytest.fixture(scope="module")
 def local_ray():
     """One local Ray for the module (``run_study`` uses a Ray the caller started)."""
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=80 * 2**20,
+    ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=80 * 2**20,
              log_to_driver=False)  # fmt: skip
     yield
     ray.shutdown()

@@ -132,8 +132,12 @@ def _ray_init(address: str | None, workers: int | None) -> bool:
         return False
     env_vars = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "OMP_NUM_THREADS": "1"}
     if address is None:  # a local Ray, started and stopped with this process
+        # address="local": a new Ray even where one runs on this machine already (another
+        # study, `ray start`, a test's cluster), which a bare ray.init() would join, and then
+        # refuse num_cpus ("When connecting to an existing cluster, num_cpus ... must not be
+        # provided"): two test workers met it when one started a cluster beside the other.
         ray.init(
-            num_cpus=workers or os.cpu_count(), include_dashboard=False,
+            address="local", num_cpus=workers or os.cpu_count(), include_dashboard=False,
             object_store_memory=256 * 2**20, log_to_driver=False,
             runtime_env={"env_vars": env_vars},
         )  # fmt: skip
