@@ -85,15 +85,6 @@ class MemberRollout:
         ]
         self._kept: dict[str, torch.Tensor] = {}
 
-    @property
-    def workspace_px(self) -> torch.Tensor | None:
-        return self.members[0].workspace_px
-
-    @workspace_px.setter
-    def workspace_px(self, value: torch.Tensor | None) -> None:
-        for rollout in self.members:
-            rollout.workspace_px = value
-
     def _buffer(self, name: str, shape: tuple[int, ...], device) -> torch.Tensor:
         buf = self._kept.get(name)
         if buf is None or buf.shape != shape or buf.device != device:
