@@ -175,7 +175,13 @@ def test_ctrl_c_stops_the_study_and_keeps_the_finished_cells(tmp_path):
     cmd = [sys.executable, "-m", "tissuerl.bench.cli", "run", "--tasks", "paper", "surface",
            "--methods", "jacobian", "--seeds", "0", "1", "2", "--targets", "2", "--actions", "4",
            "--out", str(out), "--no-progress", "--workers", "1"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # A test run started in the background (``cmd &`` without job control, nohup) ignores
+        # SIGINT and the study would inherit that: Python then installs no KeyboardInterrupt
+        # handler, the Ctrl-C below is lost and the study runs to its end (a loaded run did).
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     deadline = time.monotonic() + 120
     while not list((out / "cells").glob("*.json")):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
