@@ -85,6 +85,23 @@ def run_cells(study, args: argparse.Namespace) -> dict[str, dict]:
     return {cell.label: cells[cell.key] for cell in study.cells()}
 
 
+def report_study(args: argparse.Namespace, name: str, tasks, methods: dict) -> str:
+    """Run (or resume, :func:`run_cells`) the study of ``tasks`` x ``methods`` on ``args``'s
+    seed and held-out targets, stopping at success; write, print and return its report
+    (``report.md``, ``report.csv`` and the plots in ``args.out``)."""
+    from tissuerl.bench import Study, report
+
+    held_out = {} if args.target_seed is None else {"target_seed": args.target_seed}
+    study = Study(
+        tasks=tuple(tasks), methods=methods, seeds=(args.seed,), targets=args.targets,
+        actions=args.actions, stop_on_success=True, name=name, **held_out,
+    )  # fmt: skip
+    run_cells(study, args)
+    markdown = report(args.study_dir, args.out)
+    print(markdown)
+    return markdown
+
+
 def main(argv: list[str] | None = None) -> dict:
     from tissuerl.bench import Method, Study
     from tissuerl.training import MBRLConfig, plot_error_curves

@@ -25,6 +25,7 @@ cause and what to check, and exits with status 3 (``EXIT_ROBOT_FAULT``).
 
     python examples/mbrl_raven.py                      # LfD on the simulated tissue
     python examples/mbrl_raven.py --obs state --planner cem
+    python examples/mbrl_raven.py --task camera --demo-map homography  # demos from another camera
     python examples/mbrl_raven.py --mode rl --out runs/rl
     python examples/mbrl_raven.py --mode rl --out runs/rl --resume   # after a kill
     python examples/mbrl_raven.py --backend ros --dry-run   # a Raven over ROS 1: check only
@@ -94,6 +95,7 @@ def make_explore_env(args: argparse.Namespace, env):
 
 def build_parser() -> argparse.ArgumentParser:
     """The options; their defaults come from the library's configurations and registries."""
+    from tissuerl.bench.study import DEMO_MAPS
     from tissuerl.envs import OBS_SOURCES
     from tissuerl.planners import PlannerSettings, list_planners
     from tissuerl.training import LfDConfig, MBRLConfig
@@ -125,6 +127,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--planner", choices=list_planners(), default="random")
     p.add_argument("--demos", type=Path, help="demonstration video(s) or folder (lfd)")
     p.add_argument("--num-demos", type=int, default=3, help="scripted demos made without --demos")
+    p.add_argument(
+        "--demo-map",
+        choices=DEMO_MAPS,
+        default="none",
+        help="demonstrations from another camera (lfd): use them as recorded, or mapped into "
+        "this camera's images by the homography between the two cameras' views of the rest state",
+    )
     p.add_argument("--seed", type=int, default=MBRLConfig.seed)
     p.add_argument("--target-seed", type=int, default=1000, help="seed of the sampled target")
     p.add_argument("--target", help="explicit target 'u,v;u,v;...' in pixels (one per point)")
@@ -200,7 +209,7 @@ def parse_target(text: str, num_points: int) -> torch.Tensor:
     return target
 
 
-def load_demos(args, env, learner) -> int:
+def load_demos(args, env, learner, summary: dict) -> None:
     """Fills the demonstration buffer (recording scripted demos first without --demos)."""
     from tissuerl import demos
     from tissuerl.training.builders import demo_files
@@ -223,9 +232,16 @@ def load_demos(args, env, learner) -> int:
         paths = demos.record_scripted_demos(
             args.out / "demos", num_demos=args.num_demos, seed=args.seed, config=config
         )
-    summary = demos.load_demonstrations(paths, buffer=learner.buffers.demos, control_period=period)
-    print(f"demonstrations: {summary}", file=sys.stderr)
-    return len(learner.buffers.demos)
+    homography = None
+    if args.demo_map == "homography":  # the tissue at rest, as both cameras see it
+        first = env.reset()
+        homography = demos.demo_homography(paths[0], first["tissue_px"], first["robot_px"])
+        summary["demo_homography"] = homography.round(9).tolist()
+    loaded = demos.load_demonstrations(
+        paths, buffer=learner.buffers.demos, control_period=period, homography=homography
+    )
+    print(f"demonstrations: {loaded}", file=sys.stderr)
+    summary["demo_transitions"] = len(learner.buffers.demos)
 
 
 def make_renderer(env, model):
@@ -396,7 +412,8 @@ def run_on_task(args, env, model, buffers, planner, learner, target, summary: di
                 pretrain_steps=args.pretrain_steps, max_actions=args.max_actions, seed=args.seed
             )
             learner = Learner.from_config(model, buffers, lfd)
-            summary["demo_transitions"] = load_demos(args, env, learner)
+            summary["demo_map"] = args.demo_map
+            load_demos(args, env, learner, summary)
             summary["pretrain_steps"] = lfd.pretrain_steps
             return run_lfd(env, learner, planner, lfd, target_px=target, log=log, render=render,
                            progress=not args.no_progress)  # fmt: skip

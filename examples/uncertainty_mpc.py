@@ -57,9 +57,8 @@ def methods(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> str:
-    from fig7_step_size import add_mpc_options, add_study_options, run_cells
+    from fig7_step_size import add_mpc_options, add_study_options, report_study
 
-    from tissuerl.bench import Study, report
     from tissuerl.training import LfDConfig
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -82,16 +81,7 @@ def main(argv: list[str] | None = None) -> str:
     if args.members < 2:
         p.error("--members: an ensemble needs at least 2")
 
-    held_out = {} if args.target_seed is None else {"target_seed": args.target_seed}
-    study = Study(
-        tasks=tuple(args.tasks), methods=methods(args), seeds=(args.seed,),
-        targets=args.targets, actions=args.actions, stop_on_success=True,
-        name="uncertainty-aware MPC", **held_out,
-    )  # fmt: skip
-    run_cells(study, args)
-    markdown = report(args.study_dir, args.out)
-    print(markdown)
-    return markdown
+    return report_study(args, "uncertainty-aware MPC", args.tasks, methods(args))
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ def test_method_spec_changes_a_preset_and_labels_it():
     assert parse_method("servo=jacobian") == ("servo", METHODS.get("jacobian"))
     _, m = parse_method("rl-pets:members=3,risk=1.5,explore_risk=-1")
     assert (m.mode, m.planner, m.members, m.risk, m.explore_risk) == ("rl", "pets", 3, 1.5, -1)
+    assert parse_method("lfd:demo_map=homography")[1].demo_map == "homography"
 
 
 @pytest.mark.parametrize(
@@ -39,6 +40,7 @@ def test_method_spec_changes_a_preset_and_labels_it():
         ("rl:steps=fast", "'variable', 'robot' or pixels"),
         ("rl:snapshots=1.5", r"fractions in \(0, 1\]"),
         ("lfd-pets:members=-1", "members >= 0"),
+        ("lfd:demo_map=affine", r"demo_map is one of \('none', 'homography'\)"),
     ],
 )
 def test_bad_method_specs_say_what_is_wrong(spec, match):

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -176,3 +177,27 @@ def test_a_named_task_in_both_modes(task, mode, tmp_path):
     assert (floor > 0) == (task == "unreachable")
     assert summary["success_px2"] == pytest.approx(50.0 + floor)
     assert summary["success"] == (summary["final_error_px2"] < summary["success_px2"])
+
+
+def test_demonstrations_from_another_camera_through_a_homography(tmp_path):
+    """``--task camera --demo-map homography``: the demonstrations (recorded by the paper's
+    camera) are mapped into this camera's images; the summary's homography is the camera
+    change, turned 25 degrees and zoomed 13 % (tan 13 deg / tan 11.5 deg)."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import mbrl_raven
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    out = tmp_path / "camera"
+    summary = mbrl_raven.main(
+        ["--task", "camera", "--num-demos", "1", "--pretrain-steps", "30", *TINY, "--obs",
+         "state", "--no-video", "--demo-map", "homography", "--out", str(out)]
+    )  # fmt: skip
+    assert summary["demo_map"] == "homography" and summary["demo_transitions"] > 10
+    h = np.array(summary["demo_homography"])
+    turn = math.degrees(math.atan2(h[1, 0], h[0, 0]))
+    zoom = math.hypot(h[0, 0], h[1, 0])
+    assert abs(abs(turn) - 25.0) < 0.5, turn
+    want = math.tan(math.radians(13.0)) / math.tan(math.radians(11.5))
+    assert zoom == pytest.approx(want, rel=0.01)
+    check_summary(out, 4)

@@ -207,3 +207,22 @@ def test_uncertainty_mpc(tmp_path):
     for name in ("error_curves.png", "success_vs_budget.png"):
         check_png(out / name)
     assert len(cell_files(study)) == len(labels)
+
+
+def test_camera_shift_lfd(tmp_path):
+    out, study = tmp_path / "out", tmp_path / "study"
+    args = ["--targets", "1", "--actions", "2", "--num-demos", "1", "--pretrain-steps", "20"]
+    args += ["--check-states", "2", *TINY_MPC, "--out", str(out), "--study-dir", str(study)]
+    stdout = run("examples/camera_shift_lfd.py", [*args, "--workers", "2"], tmp_path)
+    labels = ["LfD, as recorded", "LfD, through a homography", "LfD, recorded by this camera",
+              "Jacobian servo"]  # fmt: skip
+    markdown = (out / "report.md").read_text()
+    assert markdown.strip() in stdout
+    for label in labels:
+        assert f"| {label} |" in markdown, label
+    check = json.loads((out / "homography.json").read_text())
+    assert check["states"] == 2 and 0 <= check["mean_px"] <= check["max_px"] < 1.0
+    assert re.search(rf"homography over 2 settled states: mean {NUMBER} px", stdout)
+    for name in ("error_curves.png", "success_vs_budget.png"):
+        check_png(out / name)
+    assert len(cell_files(study)) == len(labels)

@@ -119,7 +119,7 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     """The paper's Algorithm 2: pretrain on scripted demonstrations, learn online per target."""
     import tissuerl
     from tissuerl.data import make_buffer
-    from tissuerl.demos import load_demonstrations, record_scripted_demos
+    from tissuerl.demos import demo_homography, load_demonstrations, record_scripted_demos
     from tissuerl.envs import task_entry
     from tissuerl.training import LfDConfig
     from tissuerl.training.builders import demo_files
@@ -131,9 +131,15 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     else:
         config = task_entry(cell.task).demo_config()
         paths = record_scripted_demos(work / "demos", num_demos=m.demos, seed=seed, config=config)
-    buffer = make_buffer(100_000, seed=seed)
-    summary = load_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
     env = tissuerl.make(cell.task, obs_source="state")
+    homography = None
+    if m.demo_map == "homography":  # from the demos' first frame to the task's first view
+        first = env.reset()
+        homography = demo_homography(paths[0], first["tissue_px"], first["robot_px"])
+    buffer = make_buffer(100_000, seed=seed)
+    summary = load_demonstrations(
+        paths, buffer=buffer, homography=homography, progress=False, verbose=False
+    )
     config = LfDConfig(pretrain_steps=m.pretrain_steps, members=method_members(m), seed=seed)
     pretrained = pretrained_lfd(buffer[: len(buffer)], env.num_points, env.num_arms, config)
     env.close()

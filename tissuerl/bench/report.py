@@ -160,7 +160,7 @@ def _plots(study: dict, rows: list[dict], dest: Path) -> list[Path]:
         fig.legend(handles, labels, loc="lower center", ncol=min(3, len(labels)), fontsize=8)
         fig.tight_layout(rect=(0, 0.06 * ((len(labels) + 2) // 3), 1, 1))
         path = dest / f"{name}.png"
-        fig.savefig(path, dpi=110)
+        fig.savefig(path, dpi=110, bbox_inches="tight")  # the legend may be wider than the axes
         plt.close(fig)
         paths.append(path)
     return paths

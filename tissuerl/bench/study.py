@@ -20,6 +20,7 @@ from typing import Any
 from tissuerl.registry import Registry
 
 __all__ = [
+    "DEMO_MAPS",
     "HELD_OUT_SEED",
     "METHODS",
     "Cell",
@@ -36,6 +37,9 @@ __all__ = [
 #: parameters). Tests use seeds below 5,000, tuning 5,000-5,999; the task cards' success
 #: episodes are these same ones (``benchmarks/task_cards.py``).
 HELD_OUT_SEED = 9500
+
+#: How LfD may use demonstrations recorded by another camera (``Method.demo_map``).
+DEMO_MAPS = ("none", "homography")
 
 
 class UnknownMethodError(KeyError):
@@ -78,6 +82,11 @@ class Method:
         risk: weight of the members' disagreement in the planner's cost (``"pets"``).
         explore_risk: RL explores with the method's planner at this risk (< 0: seek the
             members' disagreement) instead of the paper's random shooting over the mean.
+        demo_map: how LfD uses demonstrations recorded by another camera than the task's:
+            ``"none"`` (as recorded, the paper's) or ``"homography"`` (mapped into the
+            task's images by the homography of the tissue plane between the demonstrations'
+            view of the tissue at rest (their sidecar's) and the task's first view:
+            :func:`tissuerl.demos.demo_homography`).
 
     Examples:
         >>> Method(mode="rl", planner="cem", budget=1000).planner
@@ -99,6 +108,7 @@ class Method:
     members: int = 0
     risk: float = 0.0
     explore_risk: float = 0.0
+    demo_map: str = "none"
 
     def __post_init__(self) -> None:
         for name in ("steps", "snapshots"):  # lists from JSON or TOML, or one value
@@ -112,6 +122,8 @@ class Method:
                 isinstance(step, int | float) and step > 0
             ):
                 raise StudyConfigError(f"a step is 'variable', 'robot' or pixels > 0, got {step!r}")
+        if self.demo_map not in DEMO_MAPS:
+            raise StudyConfigError(f"demo_map is one of {DEMO_MAPS}, got {self.demo_map!r}")
         if not all(0.0 < f <= 1.0 for f in self.snapshots):
             raise StudyConfigError(f"snapshots are fractions in (0, 1], got {self.snapshots}")
         positive = ("candidates", "horizon", "budget", "explore_envs", "demos")

@@ -12,6 +12,8 @@ the learner sees only the video. Here:
   extends a torchrl replay buffer with transitions (``tissue_px``, ``robot_px``, ``action``
   = wrist displacement, ``("next", ...)``), dropping and counting those that touch an
   occluded or possibly swapped marker; ROS 1 bags (:class:`BagDemonstration`) load the same.
+- :func:`demo_homography`: for demonstrations recorded by another camera, the homography of
+  the tissue plane into this camera's images (``load_demonstrations(..., homography=H)``).
 
 Names load from their submodules on first use, so ``import tissuerl.demos`` stays light and
 loading demonstrations does not build a simulator or open a window.
@@ -44,9 +46,11 @@ __all__ = [
     "SimDriver",
     "TeleopSession",
     "UnverifiedDemoWarning",
+    "demo_homography",
     "demo_to_bag",
     "error_over_time",
     "frame_checksum",
+    "homography_error",
     "load_demonstrations",
     "plot_error",
     "record_scripted_demos",
@@ -76,8 +80,10 @@ _WHERE = {
     "TeleopSession": "teleop",
     "UnverifiedDemoWarning": "metadata",
     "frame_checksum": "metadata",
+    "demo_homography": "reframe",
     "demo_to_bag": "rosbag",
     "error_over_time": "inspect",
+    "homography_error": "reframe",
     "load_demonstrations": "loading",
     "plot_error": "inspect",
     "record_scripted_demos": "scripted",

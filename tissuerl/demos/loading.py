@@ -192,6 +192,14 @@ def _transitions(
     return out, dict(dropped)
 
 
+def _mapped(tracked: _Tracked, homography: np.ndarray) -> _Tracked:
+    """``tracked`` with every class's positions in the other camera's pixels."""
+    from tissuerl.vision import map_px
+
+    positions = {name: map_px(homography, pos) for name, pos in tracked.positions.items()}
+    return dataclasses.replace(tracked, positions=positions)
+
+
 def _open(path: Path) -> tuple[DemoMetadata, Iterator[np.ndarray]]:
     if not path.exists():
         raise DemoError(path, "no such file")
@@ -216,6 +224,7 @@ def load_demonstrations(
     robot_class: str = "robot",
     min_separation_px: float = 20.0,
     max_jump_px: float = 30.0,
+    homography: np.ndarray | None = None,
     progress: bool = True,
     verbose: bool = True,
 ) -> DemoSummary:
@@ -237,6 +246,10 @@ def load_demonstrations(
             touching markers merge into one rejected blob and count as occluded instead.
         max_jump_px: A marker moving more than this between consecutive frames is taken for a
             label swap (``"swap"``).
+        homography: ``[3, 3]``, for demonstrations recorded by another camera than the one
+            the learner will control through: every tracked position (so every action) is
+            mapped through it into that camera's pixels (:func:`demo_homography` makes one);
+            the checks above are made in the recorded images first. None: as recorded.
         progress: Show a tqdm progress bar over frames.
         verbose: Print the summary.
 
@@ -246,6 +259,7 @@ def load_demonstrations(
     Raises:
         DemoError: a file is missing, unreadable, truncated, shorter than two control periods,
             or disagrees with its sidecar; the message names the file and the problem.
+        ValueError: no file is given, or ``homography`` is not a finite ``[3, 3]`` array.
 
     Examples:
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -260,6 +274,13 @@ def load_demonstrations(
     paths = [Path(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
     if not paths:
         raise ValueError("load_demonstrations needs at least one file")
+    if homography is not None:
+        homography = np.asarray(homography, np.float64)
+        if homography.shape != (3, 3) or not np.isfinite(homography).all():
+            raise ValueError(
+                f"load_demonstrations: homography must be a finite [3, 3] array, got shape "
+                f"{homography.shape}"
+            )
     files, parts = [], []
     bar = tqdm(desc="tracking demonstrations", unit="frame", disable=not progress, leave=False)
     try:
@@ -271,6 +292,8 @@ def load_demonstrations(
             tracked = track_demonstration(frames, meta, path=path, progress=bar,
                                           min_separation_px=min_separation_px,
                                           max_jump_px=max_jump_px)  # fmt: skip
+            if homography is not None:
+                tracked = _mapped(tracked, homography)
             arrays, dropped = _transitions(tracked, k, tissue_class, robot_class)
             if parts:
                 _check_same_counts(path, arrays, parts[0], files[0].path)

@@ -173,6 +173,12 @@ class ScriptedDemonstrator:
                 "seed": self.seed,
                 "demonstrator": dataclasses.asdict(s),
                 "start_wrist_px": drv.wrist_px().tolist(),
+                # the markers of the tissue at rest as this camera sees them: what another
+                # camera's view of the rest state is matched with (demo_homography)
+                "rest_layout": {
+                    "tissue": drv.task.rest_tissue_px.tolist(),
+                    "robot": drv.task.rest_wrist_px.tolist(),
+                },
                 "frames_per_period": drv.frames_per_period,
             },
         )

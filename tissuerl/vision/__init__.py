@@ -2,7 +2,8 @@
 
 Colour segmentation, sub-pixel centroids, label assignment and Kalman smoothing of the
 tissue points and robot wrists (the paper's "Computer Vision Algorithm"), a TorchRL
-transform that observes any rendering env through them, frame sources and overlays.
+transform that observes any rendering env through them, frame sources, overlays, and the
+homography between two cameras' views of the tissue plane.
 Names load from their modules on first use.
 """
 
@@ -32,6 +33,8 @@ __all__ = [
     "decode_image",
     "default_color_classes",
     "draw_overlay",
+    "map_px",
+    "plane_homography",
     "tracking_specs",
     "write_png",
     "write_video",
@@ -59,6 +62,8 @@ _WHERE = {
     "decode_image": "images",
     "default_color_classes": "config",
     "draw_overlay": "overlay",
+    "map_px": "homography",
+    "plane_homography": "homography",
     "tracking_specs": "transform",
     "write_png": "overlay",
     "write_video": "overlay",
