@@ -10,6 +10,9 @@ figures in ``docs/results.md`` come from the held-out ones, ``examples/camera_sh
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pytest
 
 from tissuerl.bench import Cell, Method, run_cell
@@ -24,6 +27,9 @@ def test_lfd_through_a_homography_reaches_8_of_10_targets_on_the_camera_task():
                 stop_on_success=True)  # fmt: skip
     out = run_cell(cell)
     assert out["status"] == "ok", out.get("traceback")
+    # the cell did map its demonstrations: the camera change, turned 25 degrees
+    h = np.array(out["learning"]["demo_homography"])
+    assert abs(abs(math.degrees(math.atan2(h[1, 0], h[0, 0]))) - 25.0) < 0.5, h
     episodes = out["evaluations"][label]
     solved = [a for a in episodes["success_action"] if a >= 0]
     print(f"{len(solved)} / 10 reached; actions {sorted(solved)}")

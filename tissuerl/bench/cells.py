@@ -132,10 +132,11 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
         config = task_entry(cell.task).demo_config()
         paths = record_scripted_demos(work / "demos", num_demos=m.demos, seed=seed, config=config)
     env = tissuerl.make(cell.task, obs_source="state")
-    homography = None
-    if m.demo_map == "homography":  # from the demos' first frame to the task's first view
+    homography, info = None, {}
+    if m.demo_map == "homography":  # the tissue at rest, as both cameras see it
         first = env.reset()
         homography = demo_homography(paths[0], first["tissue_px"], first["robot_px"])
+        info["demo_homography"] = homography.round(9).tolist()
     buffer = make_buffer(100_000, seed=seed)
     summary = load_demonstrations(
         paths, buffer=buffer, homography=homography, progress=False, verbose=False
@@ -153,7 +154,7 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
         return make
 
     controllers = {suffix: controller(step) for suffix, _, step in m.evaluations()}
-    return controllers, {"demo_transitions": len(buffer), "demo_summary": str(summary)}
+    return controllers, {"demo_transitions": len(buffer), "demo_summary": str(summary), **info}
 
 
 def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:

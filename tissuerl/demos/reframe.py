@@ -95,10 +95,10 @@ def homography_error(
     entry = task_entry(task)
     source, seen = TissueTask(entry.demo_config()), TissueTask(entry.config)
     rng = np.random.default_rng(seed)
+    ws = source.workspace_px
     mapped, as_recorded = [], []
     try:
         for _ in range(states):
-            ws = source.workspace_px
             source.sim.reset()
             source.settle_at(rng.uniform(ws[:, 0], ws[:, 1]))
             seen.sim.set_state(source.sim.get_state())

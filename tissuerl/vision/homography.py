@@ -5,7 +5,7 @@ homography (Hartley and Zisserman, "Multiple View Geometry", 2004, section 13.1)
 the cameras' poses and focal lengths. Four or more points of the plane seen by both fix it;
 the markers of one state of the tissue (its rest state, say) are such points, so
 demonstrations recorded by one camera can be used through another (``load_demonstrations``'s
-``homography``). OpenCV estimates and applies it.
+``homography``). OpenCV estimates it.
 """
 
 from __future__ import annotations
