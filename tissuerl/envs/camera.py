@@ -76,6 +76,28 @@ class PinholeCamera:
         f = self.focal_px
         return np.stack([cx + f * cam[..., 0] / depth, cy - f * cam[..., 1] / depth], axis=-1)
 
+    def depth(self, points: np.ndarray) -> np.ndarray:
+        """Distance of world points in front of the camera along its optical axis, metres,
+        ``[...]`` for ``[..., 3]``."""
+        return -((np.asarray(points, dtype=np.float64) - self.position) @ self.rotation)[..., 2]
+
+    def vanishing_point(self, direction: np.ndarray) -> np.ndarray:
+        """Where the images of world lines along ``direction`` ``[3]`` converge, pixels ``[2]``.
+
+        Raises:
+            ValueError: ``direction`` does not point away from the camera (its lines'
+                images converge behind it, or never: parallel to the image plane).
+        """
+        d = np.asarray(direction, dtype=np.float64) @ self.rotation
+        if -d[2] <= 1e-9 * np.linalg.norm(d):
+            raise ValueError(
+                f"direction {np.asarray(direction).tolist()} does not point away from the "
+                "camera; pass the opposite direction"
+            )
+        cx, cy = self.centre_px
+        f = self.focal_px
+        return np.array([cx + f * d[0] / -d[2], cy - f * d[1] / -d[2]])
+
     def unproject_to_plane(self, pixels: np.ndarray, z: float) -> np.ndarray:
         """The world points on the horizontal plane ``z`` that project to the given pixels.
 

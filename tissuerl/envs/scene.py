@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from dm_control import mjcf
 
 from tissuerl.envs.scene_config import SceneConfig, is_boundary, lattice_triangles, node_name
 
-__all__ = ["SceneConfig", "build_scene", "node_name", "lattice_triangles"]
+__all__ = ["SceneConfig", "build_scene", "lattice_triangles", "node_name", "shaft_axis"]
 
 GREEN = (0.0, 1.0, 0.0, 1.0)
 BLUE = (0.0, 0.0, 1.0, 1.0)
@@ -284,8 +285,7 @@ def _add_grippers(
             rgba=(0, 0, 0, 0),
         )
         if cfg.instrument_shafts:
-            # Arms on the left half of the sheet enter from the left, the others from the right.
-            grip.add("geom", **_shaft_geom(cfg, i, side=-1.0 if x <= 0 else 1.0))
+            grip.add("geom", **_shaft_geom(cfg, i))
         # The jaws hold a small patch of nodes, not one node: a force on a single node of a
         # spring lattice pushes it between its neighbours (an inverted element) long before the
         # sheet around it moves.
@@ -317,21 +317,33 @@ def _add_grippers(
             tendon.add("site", site=node_name(c2, r2))
 
 
-def _shaft_geom(cfg: SceneConfig, arm: int, side: float) -> dict[str, object]:
-    """Attributes of arm ``arm``'s instrument shaft: a capsule rising from the wrist towards
-    world ``side * x`` (visual only: no contacts, no mass)."""
+def shaft_axis(cfg: SceneConfig, arm: int) -> tuple[np.ndarray, np.ndarray]:
+    """Arm ``arm``'s instrument shaft axis: its start, metres from the gripper's origin, and
+    its unit direction (rising at ``shaft_elevation_deg``), both ``[3]``.
+
+    Arms grasping the left half of the sheet enter from the left, the others from the right.
+    """
+    x, _ = cfg.node_rest_xy(*cfg.node_index(cfg.grasp_uv[arm]))
+    side = -1.0 if x <= 0 else 1.0
     a = math.radians(cfg.shaft_elevation_deg)
-    r, length = cfg.shaft_radius_m, cfg.shaft_length_m
     # The axis starts inside the gripper, low enough that the shaft's top surface stays 0.5 mm
     # under the wrist disc over the disc's whole radius: the blue disc stays the topmost thing
     # at the wrist and the tracker sees all of it, while the shaft hides the tissue beyond.
+    r = cfg.shaft_radius_m
     z0 = cfg.wrist_height_m - r / math.cos(a) - cfg.wrist_radius_m * math.tan(a) - 0.0005
-    end = (side * length * math.cos(a), 0.0, z0 + length * math.sin(a))
+    return np.array([0.0, 0.0, z0]), np.array([side * math.cos(a), 0.0, math.sin(a)])
+
+
+def _shaft_geom(cfg: SceneConfig, arm: int) -> dict[str, object]:
+    """Attributes of arm ``arm``'s instrument shaft: a capsule along :func:`shaft_axis`
+    (visual only: no contacts, no mass)."""
+    start, direction = shaft_axis(cfg, arm)
+    end = start + cfg.shaft_length_m * direction
     return dict(
         name=f"instrument{arm}",
         type="capsule",
-        fromto=(0.0, 0.0, z0, *end),
-        size=(r,),
+        fromto=(*start.tolist(), *end.tolist()),
+        size=(cfg.shaft_radius_m,),
         rgba=SHAFT_RGBA,
         contype=0,
         conaffinity=0,

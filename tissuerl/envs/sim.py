@@ -15,7 +15,8 @@ import numpy as np
 from dm_control import mjcf
 
 from tissuerl.envs.camera import PinholeCamera
-from tissuerl.envs.scene import SceneConfig, build_scene, lattice_triangles, node_name
+from tissuerl.envs.scene import SceneConfig, build_scene, lattice_triangles, node_name, shaft_axis
+from tissuerl.planners.occlusion import InstrumentView
 
 __all__ = ["TissueSim", "TissueSimulationError", "scene_xml", "step_period"]
 
@@ -205,6 +206,26 @@ class TissueSim:
     def min_area_ratio(self) -> float:
         """Smallest signed triangle area relative to its rest area; below 0 means folded."""
         return float(np.min(self._signed_areas() / self._rest_area))
+
+    def instrument_view(self) -> InstrumentView:
+        """How the instruments look in the camera, in pixels: each shaft's vanishing point
+        and half-width at its wrist (zero where the scene draws no shafts), the wrist discs'
+        and the markers' radii (:class:`~tissuerl.planners.OcclusionCost` predicts from it
+        which markers they hide)."""
+        cfg, cam = self.scene, self.camera
+        f, arms = cam.focal_px, len(cfg.grasp_uv)
+        vanish, half = np.zeros((arms, 2)), np.zeros(arms)
+        if cfg.instrument_shafts:
+            for a in range(arms):
+                start, direction = shaft_axis(cfg, a)
+                vanish[a] = cam.vanishing_point(-direction)  # the shaft rises towards the camera
+                half[a] = f * cfg.shaft_radius_m / cam.depth(self.mocap_pos()[a] + start)
+        return InstrumentView(
+            vanishing_px=vanish,
+            shaft_half_width_px=half,
+            wrist_radius_px=float(f * cfg.wrist_radius_m / cam.depth(self.wrist_xyz()).mean()),
+            marker_radius_px=float(f * cfg.marker_radius_m / cam.depth(self.tissue_xyz()).mean()),
+        )
 
     def wrist_mocap_for_px(self, wrist_px: np.ndarray) -> np.ndarray:
         """Mocap positions that put each wrist marker exactly on the given pixels, ``[A, 3]``."""

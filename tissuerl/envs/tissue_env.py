@@ -16,6 +16,7 @@ from tissuerl.envs.sim import step_period
 from tissuerl.envs.task import TissueConfig, TissueTask
 
 if TYPE_CHECKING:
+    from tissuerl.planners import InstrumentView
     from tissuerl.vision import TrackerConfig
 
 __all__ = ["TissueEnv"]
@@ -143,6 +144,17 @@ class TissueEnv(TaskEnv):
     def project(self, points_xyz: np.ndarray) -> np.ndarray:
         """Exact pinhole projection of world points (metres, ``[..., 3]``) to pixels."""
         return self.tasks[0].sim.camera.project(points_xyz)
+
+    def instrument_view(self) -> InstrumentView:
+        """How the instruments look in the camera, pixels (:meth:`TissueSim.instrument_view`):
+        what :class:`~tissuerl.planners.OcclusionCost` needs to predict hidden markers."""
+        return self.tasks[0].sim.instrument_view()
+
+    def true_tissue_px(self) -> np.ndarray:
+        """The exact projection of the tissue points now, pixels ``[*B, P, 2]``: the ground
+        truth beside what vision tracks (``tissue_px`` with ``obs_source="vision"``)."""
+        out = np.stack([t.sim.tissue_px() for t in self.tasks])
+        return out.reshape(*self.batch_size, *out.shape[1:])
 
     def render(self, index: int = 0) -> np.ndarray:
         """Render tissue ``index``'s camera: ``[H, W, 3]`` uint8 RGB."""

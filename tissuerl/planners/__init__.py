@@ -13,6 +13,7 @@ from tissuerl.planners.cem import CEM, GaussianCEM
 from tissuerl.planners.jacobian import JacobianServo
 from tissuerl.planners.members import MemberRollout
 from tissuerl.planners.moves import MOVE_NAMES, MOVES, NUM_MOVES, move_displacements, random_moves
+from tissuerl.planners.occlusion import InstrumentView, OcclusionCost
 from tissuerl.planners.random_shooting import RandomShooting
 from tissuerl.planners.registry import (
     PlannerEntry,
@@ -38,6 +39,8 @@ __all__ = [
     "StepSchedule",
     "CandidateRollout",
     "MemberRollout",
+    "InstrumentView",
+    "OcclusionCost",
     "best_prefix",
     "MOVES",
     "MOVE_NAMES",

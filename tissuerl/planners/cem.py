@@ -7,7 +7,7 @@ from torch import nn
 
 from tissuerl.costs import total_error
 from tissuerl.planners.moves import MOVES, NUM_MOVES
-from tissuerl.planners.rollout import CostFn
+from tissuerl.planners.rollout import CostFn, StateCost
 from tissuerl.planners.schedule import StepSchedule
 from tissuerl.planners.shooting import ShootingPlanner
 
@@ -85,6 +85,8 @@ class CEM(ShootingPlanner):
         propagation: ``"mean"`` (the model, an ensemble's mean) or ``"members"`` (trajectory
             sampling over an ensemble's members, :class:`~tissuerl.planners.MemberRollout`).
         risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
+        state_cost: a cost on predicted states added to ``cost_fn`` after every step
+            (``(tissue_px, robot_px) -> cost``, e.g. :class:`~tissuerl.planners.OcclusionCost`).
 
     Examples:
         >>> import torch
@@ -115,6 +117,7 @@ class CEM(ShootingPlanner):
         device: torch.device | str | None = None,
         propagation: str = "mean",
         risk: float = 0.0,
+        state_cost: StateCost | None = None,
     ) -> None:
         self.min_prob = float(min_prob)
         self.keep_elites = bool(keep_elites)
@@ -134,6 +137,7 @@ class CEM(ShootingPlanner):
             device=device,
             propagation=propagation,
             risk=risk,
+            state_cost=state_cost,
         )
         self.probs: torch.Tensor | None = None
         self.last_moves: torch.Tensor | None = None
@@ -239,6 +243,8 @@ class GaussianCEM(ShootingPlanner):
         propagation: ``"mean"`` (the model, an ensemble's mean) or ``"members"`` (trajectory
             sampling over an ensemble's members, :class:`~tissuerl.planners.MemberRollout`).
         risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
+        state_cost: a cost on predicted states added to ``cost_fn`` after every step
+            (``(tissue_px, robot_px) -> cost``, e.g. :class:`~tissuerl.planners.OcclusionCost`).
 
     Examples:
         >>> import torch
@@ -268,6 +274,7 @@ class GaussianCEM(ShootingPlanner):
         device: torch.device | str | None = None,
         propagation: str = "mean",
         risk: float = 0.0,
+        state_cost: StateCost | None = None,
     ) -> None:
         if max_step_px <= 0:
             raise ValueError(f"max_step_px must be positive, got {max_step_px}")
@@ -295,6 +302,7 @@ class GaussianCEM(ShootingPlanner):
             device=device,
             propagation=propagation,
             risk=risk,
+            state_cost=state_cost,
         )
         self.mean: torch.Tensor | None = None
         self.std: torch.Tensor | None = None

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from tissuerl.costs import total_error
-from tissuerl.planners.rollout import CandidateRollout, CostFn
+from tissuerl.planners.rollout import CandidateRollout, CostFn, StateCost
 
 __all__ = ["MemberRollout", "members_of"]
 
@@ -56,6 +56,8 @@ class MemberRollout:
         cost_fn: the task cost, by default the total error (px²).
         workspace_px: ``[A, 2, 2]`` (or ``[B, A, 2, 2]``) wrist bounds, or ``None``.
         risk: weight of the disagreement ``D_h`` in the cost (see the module docstring).
+        state_cost: a cost on each member's predicted state, added to its task cost (so the
+            expected cost holds its mean over members); ``None``: none.
 
     Examples:
         >>> import torch
@@ -74,13 +76,17 @@ class MemberRollout:
         cost_fn: CostFn = total_error,
         workspace_px: torch.Tensor | None = None,
         risk: float = 0.0,
+        state_cost: StateCost | None = None,
     ) -> None:
         self.model = model
         self.cost_fn = cost_fn
         self.risk = float(risk)
+        self.state_cost = state_cost
         shared: dict = {}  # one set of fast-path buffers: members run one after another
         self.members = [
-            CandidateRollout(m, cost_fn=cost_fn, workspace_px=workspace_px, buffers=shared)
+            CandidateRollout(
+                m, cost_fn=cost_fn, workspace_px=workspace_px, buffers=shared, state_cost=state_cost
+            )
             for m in members_of(model)
         ]
         self._kept: dict[str, torch.Tensor] = {}
@@ -113,7 +119,8 @@ class MemberRollout:
         spread = self.risk != 0.0
         if spread:
             total = self._buffer("sum", (horizon, s, batch * n), device)  # sum_k E_k,h
-            plain = self.cost_fn is total_error  # mean_k c = mean_k |E_k|²: nothing more
+            # mean_k c = mean_k |E_k|²: nothing more (a state cost adds to c, not to D)
+            plain = self.cost_fn is total_error and self.state_cost is None
             if not plain:
                 squares = self._buffer("squares", (horizon, batch * n), device)
         with torch.inference_mode():

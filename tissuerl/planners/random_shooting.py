@@ -9,7 +9,7 @@ from torch import nn
 
 from tissuerl.costs import total_error
 from tissuerl.planners.moves import MOVES
-from tissuerl.planners.rollout import CostFn, best_prefix
+from tissuerl.planners.rollout import CostFn, StateCost, best_prefix
 from tissuerl.planners.schedule import StepSchedule
 from tissuerl.planners.shooting import ShootingPlanner
 
@@ -47,6 +47,8 @@ class RandomShooting(ShootingPlanner):
         propagation: ``"mean"`` (the model, an ensemble's mean) or ``"members"`` (trajectory
             sampling over an ensemble's members, :class:`~tissuerl.planners.MemberRollout`).
         risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
+        state_cost: a cost on predicted states added to ``cost_fn`` after every step
+            (``(tissue_px, robot_px) -> cost``, e.g. :class:`~tissuerl.planners.OcclusionCost`).
 
     Examples:
         >>> import torch
@@ -72,6 +74,7 @@ class RandomShooting(ShootingPlanner):
         device: torch.device | str | None = None,
         propagation: str = "mean",
         risk: float = 0.0,
+        state_cost: StateCost | None = None,
     ) -> None:
         if num_candidates < 1:
             raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
@@ -86,6 +89,7 @@ class RandomShooting(ShootingPlanner):
             device=device,
             propagation=propagation,
             risk=risk,
+            state_cost=state_cost,
         )
         self.last_moves: torch.Tensor | None = None
         self._digits: tuple[torch.Tensor, torch.Tensor] | None = None

@@ -22,6 +22,7 @@ from tissuerl.planners.base import Planner
 from tissuerl.planners.cem import CEM
 from tissuerl.planners.jacobian import JacobianServo
 from tissuerl.planners.random_shooting import RandomShooting
+from tissuerl.planners.rollout import StateCost
 from tissuerl.planners.schedule import StepSchedule
 from tissuerl.registry import Registry
 
@@ -54,6 +55,9 @@ class PlannerSettings:
         seed: seed of the planner's sampling.
         risk: weight of an ensemble's disagreement in the cost, for the planners that
             propagate every member (``"pets"``, ``"pets-cem"``): > 0 averse, < 0 seeking.
+        state_cost: a cost on predicted states added to the task cost, for the planners
+            over a model (``(tissue_px, robot_px) -> px²``, e.g. an
+            :class:`~tissuerl.planners.OcclusionCost`); ``None``: none.
     """
 
     num_candidates: int = 10_000
@@ -62,6 +66,7 @@ class PlannerSettings:
     max_step_px: float = 10.0
     seed: int | None = None
     risk: float = 0.0
+    state_cost: StateCost | None = None
 
     def __post_init__(self) -> None:
         if self.num_candidates < 1 or self.horizon < 1:
@@ -147,7 +152,8 @@ def make_planner(
         **fields: fields of :class:`PlannerSettings` replacing those of ``settings``.
 
     Raises:
-        ValueError: a ``risk`` for a planner without a risk term.
+        ValueError: a ``risk`` for a planner without a risk term, or a ``state_cost`` for a
+            model-free one (it predicts no states to cost).
     """
     settings = dataclasses.replace(settings or PlannerSettings(), **fields)
     entry = planner_entry(name)
@@ -156,6 +162,11 @@ def make_planner(
         raise ValueError(
             f"planner {name!r} has no risk term (risk={settings.risk}); the planners over an "
             f"ensemble's members have one: {', '.join(ensembles)}"
+        )
+    if settings.state_cost is not None and not entry.uses_model:
+        raise ValueError(
+            f"planner {name!r} is model-free: it predicts no states, so it cannot weigh a "
+            f"state cost ({settings.state_cost!r}); use a planner over a model"
         )
     return entry.build(model, workspace_px, settings)
 
@@ -179,6 +190,7 @@ def _random(model, workspace_px, s: PlannerSettings, propagation: str = "mean") 
         seed=s.seed,
         propagation=propagation,
         risk=s.risk,
+        state_cost=s.state_cost,
     )
 
 
@@ -193,6 +205,7 @@ def _cem(model, workspace_px, s: PlannerSettings, propagation: str = "mean") -> 
         seed=s.seed,
         propagation=propagation,
         risk=s.risk,
+        state_cost=s.state_cost,
     )
 
 

@@ -16,10 +16,22 @@ from torch import nn
 from tissuerl.costs import total_error
 from tissuerl.models.dynamics import ACTIVATIONS
 
-__all__ = ["CandidateRollout", "CostFn", "StepHook", "best_prefix", "workspace_bounds"]
+__all__ = [
+    "CandidateRollout",
+    "CostFn",
+    "StateCost",
+    "StepHook",
+    "best_prefix",
+    "workspace_bounds",
+]
 
 #: A task cost: ``(tissue_px [..., P, 2], target_px [..., P, 2]) -> [...]``, lower is better.
 CostFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+#: A running cost on the predicted states: ``(tissue_px [..., P, 2], robot_px [..., A, 2]) ->
+#: [...]``, px² (e.g. :class:`~tissuerl.planners.occlusion.OcclusionCost`). A prefix of ``h``
+#: steps pays it for every state it passes through, ``1..h``, on top of the task cost of its
+#: last state: a plan that covers a marker on its way costs more than one that goes around.
+StateCost = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 #: Called after each predicted step ``h`` with the tissue's error from the target,
 #: ``T - target`` as ``[2P, B*N]`` (rows ``p*2 + c``, columns ``b*N + n``). It may read the
 #: error, not keep it: the fast path updates it in place at the next step.
@@ -78,6 +90,9 @@ class CandidateRollout:
         buffers: the fast path's kept buffers, shared with other rollouts that run one after
             another on models of one shape (an ensemble's members,
             :class:`~tissuerl.planners.members.MemberRollout`); ``None``: its own.
+        state_cost: a :data:`StateCost` on the predicted tissue and wrists (after the
+            workspace clamp), summed over each prefix's steps and added to its task cost;
+            ``None``: none.
     """
 
     def __init__(
@@ -87,9 +102,11 @@ class CandidateRollout:
         cost_fn: CostFn = total_error,
         workspace_px: torch.Tensor | None = None,
         buffers: dict | None = None,
+        state_cost: StateCost | None = None,
     ) -> None:
         self.model = model
         self.cost_fn = cost_fn
+        self.state_cost = state_cost
         self.workspace_px = workspace_px
         self._buffers: dict[tuple, dict] = {} if buffers is None else buffers
         self._weights_key: tuple | None = None
@@ -205,6 +222,7 @@ class CandidateRollout:
             target_b = target.reshape(batch, 1, s // 2, 2)
             goal_b = goal[:, :, None]
         cost = bufs["cost"]
+        running = 0.0  # the state cost summed over the prefix
         for h, (d, cost_h) in enumerate(zip(disp.unbind(1), bufs["costs"], strict=True)):
             now, nxt = slots[h % 2], slots[1 - h % 2]
             if step is None:
@@ -235,6 +253,12 @@ class CandidateRollout:
                 torch.add(error.view(s, batch, n), goal_b, out=sq.view(s, batch, n))
                 pts = sq.view(s // 2, 2, batch, n).permute(2, 3, 0, 1)
                 cost[h].copy_(self.cost_fn(pts, target_b))
+            if self.state_cost is not None:  # absolute positions: [B, N, P, 2], [B, N, A, 2]
+                torch.add(error.view(s, batch, n), goal[:, :, None], out=sq.view(s, batch, n))
+                pts = sq.view(s // 2, 2, batch, n).permute(2, 3, 0, 1)
+                wrists = nxt.view(r // 2, 2, batch, n).permute(2, 3, 0, 1)
+                running = running + self.state_cost(pts, wrists)
+                cost[h].add_(running)
         return cost
 
     # -- generic path ----------------------------------------------------------------------
@@ -246,7 +270,7 @@ class CandidateRollout:
         if bounds is not None:
             lo = bounds[0][:, None].expand(batch, n, a, 2).reshape(batch * n, a, 2)
             hi = bounds[1][:, None].expand(batch, n, a, 2).reshape(batch * n, a, 2)
-        costs = []
+        costs, running = [], 0.0  # running: the state cost summed over the prefix
         for h in range(horizon):
             d = disp[:, h].permute(1, 2, 0).reshape(batch * n, a, 2)
             new_rob = rob + d
@@ -257,7 +281,13 @@ class CandidateRollout:
             if on_step is not None:
                 error = tis.view(batch, n, p, 2) - target[:, None]
                 on_step(h, error.reshape(batch * n, 2 * p).T)
-            costs.append(self.cost_fn(tis.view(batch, n, p, 2), target[:, None]))
+            cost = self.cost_fn(tis.view(batch, n, p, 2), target[:, None])
+            if self.state_cost is not None:  # summed over the prefix's states
+                running = running + self.state_cost(
+                    tis.view(batch, n, p, 2), rob.view(batch, n, a, 2)
+                )
+                cost = cost + running
+            costs.append(cost)
         return torch.stack(costs)
 
     def prefix_costs(

@@ -8,7 +8,7 @@ from torch import nn
 from tissuerl.costs import total_error
 from tissuerl.planners.base import Planner
 from tissuerl.planners.members import MemberRollout, members_of
-from tissuerl.planners.rollout import CandidateRollout, CostFn
+from tissuerl.planners.rollout import CandidateRollout, CostFn, StateCost
 from tissuerl.planners.schedule import StepSchedule, as_step_schedule
 
 __all__ = ["PROPAGATIONS", "ShootingPlanner", "make_generator"]
@@ -47,6 +47,8 @@ class ShootingPlanner(Planner):
         propagation: one of :data:`PROPAGATIONS`; ``"members"`` needs an ensemble.
         risk: with ``"members"``, the weight of the members' disagreement in the cost
             (> 0 averse, < 0 seeking; :mod:`tissuerl.planners.members`).
+        state_cost: a cost on predicted states added to the task cost after every step, or
+            ``None`` (:data:`~tissuerl.planners.rollout.StateCost`).
 
     Raises:
         ValueError: an unknown propagation, ``"members"`` without an ensemble, or a risk
@@ -65,6 +67,7 @@ class ShootingPlanner(Planner):
         device: torch.device | str | None,
         propagation: str = "mean",
         risk: float = 0.0,
+        state_cost: StateCost | None = None,
     ) -> None:
         super().__init__(device=device)
         if horizon < 1:
@@ -83,6 +86,7 @@ class ShootingPlanner(Planner):
         self.step_schedule = as_step_schedule(StepSchedule() if step_px is None else step_px)
         self.workspace_px = None if workspace_px is None else torch.as_tensor(workspace_px)
         self.cost_fn = cost_fn
+        self.state_cost = state_cost
         self.seed = seed
         self._fixed: tuple | None = None
         self._make_runtime()
@@ -91,10 +95,16 @@ class ShootingPlanner(Planner):
         ws = None if self.workspace_px is None else self.workspace_px.to(self.device, torch.float32)
         if self.propagation == "members":
             self.rollout = MemberRollout(
-                self.model, cost_fn=self.cost_fn, workspace_px=ws, risk=self.risk
+                self.model,
+                cost_fn=self.cost_fn,
+                workspace_px=ws,
+                risk=self.risk,
+                state_cost=self.state_cost,
             )
         else:
-            self.rollout = CandidateRollout(self.model, cost_fn=self.cost_fn, workspace_px=ws)
+            self.rollout = CandidateRollout(
+                self.model, cost_fn=self.cost_fn, workspace_px=ws, state_cost=self.state_cost
+            )
         self.generator = make_generator(self.seed, self.device)
 
     def to(self, *args, **kwargs):

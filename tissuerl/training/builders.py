@@ -17,6 +17,7 @@ from tissuerl.planners import (
     planner_entry,
 )
 from tissuerl.planners import make_planner as _make_planner
+from tissuerl.planners.rollout import StateCost
 
 __all__ = [
     "demo_files",
@@ -41,9 +42,12 @@ def make_planner(
     max_step_px: float = PlannerSettings.max_step_px,
     seed: int | None = None,
     risk: float = PlannerSettings.risk,
+    state_cost: StateCost | None = None,
 ):
     """A registered planner by name (:func:`tissuerl.planners.make_planner` with keywords)."""
-    settings = PlannerSettings(num_candidates, horizon, step_px, max_step_px, seed, risk)
+    settings = PlannerSettings(
+        num_candidates, horizon, step_px, max_step_px, seed, risk, state_cost
+    )
     return _make_planner(name, model, workspace_px=workspace_px, settings=settings)
 
 
