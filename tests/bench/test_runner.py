@@ -6,6 +6,7 @@ import doctest
 import json
 
 import pytest
+import torch
 
 import tissuerl.bench.study
 from tissuerl.bench import (
@@ -194,3 +195,80 @@ def test_ctrl_c_stops_the_study_and_keeps_the_finished_cells(tmp_path):
     assert kept and all(not name.startswith(".") for name in kept)  # no temporary files
     assert len(kept) < 6
     assert all(json.loads(data)["status"] == "ok" for data in kept.values())
+
+
+def test_the_report_shows_what_vision_lost_where_episodes_were_audited(tmp_path):
+    (tmp_path / "cells").mkdir()
+    study = {"name": "s", "tasks": ["occlusion", "paper"], "methods": {"a": {}}, "seeds": [0],
+             "targets": 2, "target_seed": 9500, "actions": 3}  # fmt: skip
+    (tmp_path / "study.json").write_text(json.dumps(study))
+    seen = _cell("k0", "occlusion", "a", 0, [2, 1], [[400, 100, 40], [400, 45]])
+    seen["evaluations"]["a"]["tracking"] = [
+        {"frames": 3, "hidden": 5, "swapped": 2, "worst_px": 12.5},
+        {"frames": 2, "hidden": 0, "swapped": 0, "worst_px": 0.25},
+    ]
+    plain = _cell("k1", "paper", "a", 0, [1, 1], [[400, 45], [400, 40]])
+    for c in (seen, plain):
+        (tmp_path / "cells" / f"{c['key']}.json").write_text(json.dumps(c))
+    text = report(tmp_path, timing=False)
+    assert "| hidden marker-frames (episodes) | swapped frames | worst tracking px |" in text
+    assert "| 5 (1) | 2 | 12.5 |" in text.splitlines()[-2]  # occlusion's row
+    assert text.splitlines()[-1].endswith("| - | - | - |")  # paper: state, not audited
+    csv = (tmp_path / "report.csv").read_text().splitlines()
+    assert csv[0].endswith("hidden_marker_frames,episodes_with_hidden,swapped_frames,"
+                           "worst_track_error_px")  # fmt: skip
+    assert csv[1].endswith(",5,1,2,12.5") and csv[2].endswith(",,,,")
+
+
+def test_a_method_planner_carries_its_occlusion_cost_from_the_envs_instruments():
+    import tissuerl
+    from tissuerl.bench.cells import make_method_planner
+    from tissuerl.models import TissueDynamics
+
+    env = tissuerl.make("occlusion", obs_source="state")
+    try:
+        with_term = make_method_planner(Method(mode="lfd", occlusion=0.5), TissueDynamics(), env, 0)
+        without = make_method_planner(Method(mode="lfd"), TissueDynamics(), env, 0)
+        view = env.instrument_view()
+    finally:
+        env.close()
+    cost = with_term.rollout.state_cost
+    assert cost.weight == 0.5 and without.rollout.state_cost is None
+    assert cost.view.vanishing_px.tolist() == view.vanishing_px.tolist()
+
+
+def test_rl_learning_online_adapts_the_explored_model_and_fixed_is_the_default():
+    """``online=True``: each episode plans with a copy of the explored learner that learns
+    from every action; unset, RL plans with the fixed model (the paper's Algorithm 1)."""
+    base = dict(mode="rl", budget=60, explore_envs=2, candidates=100, horizon=2)
+    methods = {k: Method(**base, online=v) for k, v in (("fixed", None), ("off", False),
+                                                         ("online", True))}  # fmt: skip
+    study = Study(("paper",), methods, targets=2, actions=4, stop_on_success=False)
+    runs = {c.label: run_cell(c) for c in study.cells()}
+    assert all(r["status"] == "ok" for r in runs.values()), runs
+    errors = {k: r["evaluations"][k]["errors"] for k, r in runs.items()}
+    assert errors["fixed"] == errors["off"]  # the same seeds, the same fixed model
+    assert [e[0] for e in errors["online"]] == [e[0] for e in errors["fixed"]]
+    assert errors["online"] != errors["fixed"]  # the model changed as it acted
+
+
+def test_each_online_episode_starts_from_the_explored_learner_not_the_last_episodes(tmp_path):
+    import tissuerl
+    from tissuerl.training import control
+
+    method = Method(mode="rl", budget=60, explore_envs=2, candidates=100, horizon=2, online=True)
+    cell = Study(("paper",), {"a": method}, targets=1, actions=3).cells()[0]
+    controllers, _ = MODES["rl"](cell, tmp_path)
+    make = controllers[""]
+    env = tissuerl.make("paper", obs_source="state")
+    planner, first = make(env, 0)
+    assert planner.model is first.model  # the planner plans with the model that learns
+    before = {k: v.clone() for k, v in first.model.state_dict().items()}
+    held = len(first.buffers)
+    control(env, planner, max_actions=3, learner=first, stop_on_success=False)
+    _, second = make(env, 1)
+    env.close()
+    assert len(first.buffers) == held + 3 and len(second.buffers) == held
+    moved = first.model.state_dict()
+    assert any(not torch.equal(moved[k], before[k]) for k in before)
+    assert all(torch.equal(second.model.state_dict()[k], before[k]) for k in before)

@@ -40,6 +40,7 @@ def test_method_spec_changes_a_preset_and_labels_it():
         ("rl:steps=fast", "'variable', 'robot' or pixels"),
         ("rl:snapshots=1.5", r"fractions in \(0, 1\]"),
         ("lfd-pets:members=-1", "members >= 0"),
+        ("lfd:occlusion=-0.5", "occlusion, members >= 0"),
         ("lfd:demo_map=affine", r"demo_map is one of \('none', 'homography'\)"),
     ],
 )

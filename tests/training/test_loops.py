@@ -174,6 +174,16 @@ def test_control_stops_envs_at_the_threshold_and_learns_only_from_active_ones():
     assert abs(float(res.errors[-1, 1]) - float(res.errors[0, 1])) > 0.01  # env 1 moved
 
 
+def test_control_shows_watch_every_observation_the_planner_acted_on_and_the_last():
+    env = TissueEnv(seed=3)
+    seen = []
+    servo = JacobianServo(max_step_px=5.0, workspace_px=env.workspace_px)
+    res = control(env, servo, max_actions=4, stop_on_success=False,
+                  watch=lambda obs: seen.append(float(obs["error_px2"])))  # fmt: skip
+    env.close()
+    assert seen == pytest.approx(res.errors.reshape(-1).tolist())  # reset, then each step
+
+
 def test_lfd_without_demonstrations_says_how_to_load_them(env):
     model, buffers = make_learner_parts(env.num_points, env.num_arms, seed=0)
     planner = make_planner("random", model, workspace_px=env.workspace_px, num_candidates=10)

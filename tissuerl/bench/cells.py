@@ -53,13 +53,19 @@ def episode_seeds(task: str, first: int, count: int) -> list[int]:
 
 
 def make_method_planner(method: Method, model, env, seed: int, step="variable"):
-    """``method``'s planner with its MPC settings and the env's bound and workspace."""
+    """``method``'s planner with its MPC settings, the env's bound and workspace, and its
+    occlusion cost from the env's view of the instruments."""
+    from tissuerl.planners import OcclusionCost
     from tissuerl.training.builders import make_planner, parse_step
 
+    occlusion = None
+    if method.occlusion > 0:
+        occlusion = OcclusionCost(env.instrument_view(), weight=method.occlusion)
     return make_planner(
         method.planner, model, workspace_px=env.workspace_px, seed=seed,
         num_candidates=method.candidates, horizon=method.horizon,
         step_px=parse_step(step), max_step_px=env.task_spec.max_step_px, risk=method.risk,
+        state_cost=occlusion,
     )  # fmt: skip
 
 
@@ -78,21 +84,31 @@ def evaluate_controller(
     Returns:
         Per episode: ``success_action`` (-1: never), ``final_error_px2``, ``threshold_px2``
         (the episode's success threshold), ``floor_px2`` and ``errors`` (the error before
-        the first action and after each, px²).
+        the first action and after each, px²); on a task observed through vision, also
+        ``tracking``: what vision hid and swapped against the ground truth
+        (:meth:`tissuerl.vision.TrackingAudit.summary`).
     """
     import tissuerl
     from tissuerl.training import control
     from tissuerl.training.loops import episode_threshold
+    from tissuerl.vision import TrackingAudit
 
     env = tissuerl.make(task)
+    audited = env.obs_source == "vision" and hasattr(env, "true_tissue_px")
     out = {k: [] for k in ("success_action", "final_error_px2", "threshold_px2", "floor_px2")}
     out["errors"] = []
+    if audited:
+        out["tracking"] = []
     for i, seed in enumerate(seeds):
         planner, learner = make(env, i)
         env.set_seed(seed)
+        audit = TrackingAudit(env.true_tissue_px) if audited else None
         r = control(
-            env, planner, max_actions=actions, learner=learner, stop_on_success=stop_on_success
-        )
+            env, planner, max_actions=actions, learner=learner, stop_on_success=stop_on_success,
+            watch=audit,
+        )  # fmt: skip
+        if audit is not None:
+            out["tracking"].append(audit.summary())
         out["success_action"].append(int(r.success_action))
         out["final_error_px2"].append(float(r.final_error))
         out["threshold_px2"].append(float(episode_threshold(env)))
@@ -149,7 +165,7 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
         def make(env, i):
             learner = copy.deepcopy(pretrained)
             planner = make_method_planner(m, learner.model, env, seed + i, step)
-            return planner, learner if m.online else None
+            return planner, learner if m.online is not False else None
 
         return make
 
@@ -158,7 +174,8 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
 
 
 def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
-    """The paper's Algorithm 1: explore for the budget, then plan with the fixed model."""
+    """The paper's Algorithm 1: explore for the budget, then plan with the fixed model (or,
+    with ``online=True``, keep learning from every action of every evaluation episode)."""
     import tissuerl
     from tissuerl.training import MBRLConfig
     from tissuerl.training.builders import make_learner_parts
@@ -180,6 +197,10 @@ def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
 
     def controller(state, step):
         def make(env, i):
+            if m.online:  # adapt: a copy of the explored learner per episode, its buffers too
+                adapting = copy.deepcopy(learner)
+                adapting.model.load_state_dict(state)
+                return make_method_planner(m, adapting.model, env, seed + i, step), adapting
             model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed, members=members)
             model.load_state_dict(state)
             return make_method_planner(m, model, env, seed + i, step), None

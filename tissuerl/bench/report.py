@@ -2,8 +2,10 @@
 
 Per task and method (each of a method's evaluations is a row), pooled over seeds and
 held-out targets: the success rate with its 95 % Wilson interval, the median number of actions
-of the successful episodes, the steady-state error, and the wall time per cell. Plots: the
-median error against the action number, and the success rate against the action budget.
+of the successful episodes, the steady-state error, and the wall time per cell; on tasks
+observed through vision, what the camera hid (marker-frames without a detection, and the
+episodes with any) and how often a label sat on the wrong marker. Plots: the median error
+against the action number, and the success rate against the action budget.
 """
 
 from __future__ import annotations
@@ -64,7 +66,9 @@ def summarise(out: str | Path) -> tuple[dict, list[dict], list[dict]]:
             continue
         for label, ep in cell["evaluations"].items():
             g = groups.setdefault((spec["task"], label), {"cells": 0, "episodes": [],
-                                                           "wall": [], "learn": []})  # fmt: skip
+                                                           "wall": [], "learn": [],
+                                                           "tracking": []})  # fmt: skip
+            g["tracking"] += ep.get("tracking", [])
             g["cells"] += 1
             g["wall"].append(cell["wall_s"])
             g["learn"].append(cell.get("learn_s", 0.0))
@@ -87,14 +91,27 @@ def summarise(out: str | Path) -> tuple[dict, list[dict], list[dict]]:
             "learn_s_per_cell": float(np.mean(g["learn"])),
             "_curves": [e for _, e, _ in g["episodes"]], "_actions": actions,
         })  # fmt: skip
+        if g["tracking"]:
+            rows[-1].update(_tracking(g["tracking"]))
     return study, rows, failed
+
+
+def _tracking(episodes: list[dict]) -> dict:
+    """What vision lost over a row's episodes (:class:`tissuerl.vision.TrackingAudit`)."""
+    return {
+        "hidden_marker_frames": int(sum(e["hidden"] for e in episodes)),
+        "episodes_with_hidden": int(sum(e["hidden"] > 0 for e in episodes)),
+        "swapped_frames": int(sum(e["swapped"] for e in episodes)),
+        "worst_track_error_px": float(max(e["worst_px"] for e in episodes)),
+    }
 
 
 _TIMING = ("wall_s_per_cell", "learn_s_per_cell")
 
 
 def _csv(rows: list[dict], timing: bool) -> str:
-    cols = [c for c in rows[0] if not c.startswith("_") and (timing or c not in _TIMING)]
+    names = dict.fromkeys(c for r in rows for c in r)  # tracking columns: vision rows only
+    cols = [c for c in names if not c.startswith("_") and (timing or c not in _TIMING)]
     buf = io.StringIO()
     w = csv.DictWriter(buf, cols, extrasaction="ignore", lineterminator="\n")
     w.writeheader()
@@ -105,6 +122,7 @@ def _csv(rows: list[dict], timing: bool) -> str:
 
 def _markdown(study: dict, rows: list[dict], failed: list[dict], timing: bool) -> str:
     seeds, targets = len(study["seeds"]), study["targets"]
+    tracked = any("swapped_frames" in r for r in rows)
     lines = [
         f"# Study `{study.get('name', 'study')}`",
         "",
@@ -113,8 +131,16 @@ def _markdown(study: dict, rows: list[dict], failed: list[dict], timing: bool) -
         "own threshold (plus the target's floor where targets may be unreachable).",
         "",
         "| task | method | success | 95 % CI | actions (median of successes) "
-        "| steady-state error px² (median) |" + (" wall s / cell |" if timing else ""),
-        "| --- | --- | --- | --- | --- | --- |" + (" --- |" if timing else ""),
+        "| steady-state error px² (median) |"
+        + (
+            " hidden marker-frames (episodes) | swapped frames | worst tracking px |"
+            if tracked
+            else ""
+        )
+        + (" wall s / cell |" if timing else ""),
+        "| --- | --- | --- | --- | --- | --- |"
+        + (" --- | --- | --- |" if tracked else "")
+        + (" --- |" if timing else ""),
     ]
     for r in rows:
         med = "-" if r["median_actions"] is None else f"{r['median_actions']:.0f}"
@@ -123,6 +149,13 @@ def _markdown(study: dict, rows: list[dict], failed: list[dict], timing: bool) -
             f"({r['successes']}/{r['episodes']}) | {r['ci_low']:.0%}-{r['ci_high']:.0%} "
             f"| {med} | {r['steady_error_px2']:.1f} |"
         )
+        if tracked:
+            line += (
+                f" {r['hidden_marker_frames']} ({r['episodes_with_hidden']}) "
+                f"| {r['swapped_frames']} | {r['worst_track_error_px']:.1f} |"
+                if "swapped_frames" in r
+                else " - | - | - |"
+            )
         lines.append(line + (f" {r['wall_s_per_cell']:.0f} |" if timing else ""))
     if failed:
         lines += ["", f"{len(failed)} failed cell(s):", ""]

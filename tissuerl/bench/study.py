@@ -76,7 +76,10 @@ class Method:
         demo_path: a demonstration file or directory (``*.mkv``, ``*.bag``) to learn from
             instead of scripted ones (LfD); on a cluster, a path every node can read.
         pretrain_steps: LfD pretraining steps on the demonstrations.
-        online: LfD learns online while it controls (the paper's Algorithm 2).
+        online: the model keeps learning while it controls, one update per action, each
+            episode from a copy of what the learning run left (model, optimiser, buffers);
+            ``None``: the mode's own way (LfD learns online, the paper's Algorithm 2; RL
+            plans with its fixed model, Algorithm 1), ``True`` / ``False`` choose.
         members: world-model members (an ensemble when > 1); 0: the planner's own (5 for
             the planners over an ensemble's members, ``"pets"``, else 1).
         risk: weight of the members' disagreement in the planner's cost (``"pets"``).
@@ -104,11 +107,12 @@ class Method:
     demos: int = 3
     demo_path: str | None = None
     pretrain_steps: int = 3000
-    online: bool = True
+    online: bool | None = None
     members: int = 0
     risk: float = 0.0
     explore_risk: float = 0.0
     demo_map: str = "none"
+    occlusion: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("steps", "snapshots"):  # lists from JSON or TOML, or one value
@@ -122,15 +126,17 @@ class Method:
                 isinstance(step, int | float) and step > 0
             ):
                 raise StudyConfigError(f"a step is 'variable', 'robot' or pixels > 0, got {step!r}")
+        if self.online not in (None, True, False):
+            raise StudyConfigError(f"online is true, false or unset, got {self.online!r}")
         if self.demo_map not in DEMO_MAPS:
             raise StudyConfigError(f"demo_map is one of {DEMO_MAPS}, got {self.demo_map!r}")
         if not all(0.0 < f <= 1.0 for f in self.snapshots):
             raise StudyConfigError(f"snapshots are fractions in (0, 1], got {self.snapshots}")
         positive = ("candidates", "horizon", "budget", "explore_envs", "demos")
         bad = [n for n in positive if getattr(self, n) < 1]
-        if bad or self.pretrain_steps < 0 or self.members < 0:
+        if bad or self.pretrain_steps < 0 or self.members < 0 or self.occlusion < 0:
             raise StudyConfigError(
-                f"need {', '.join(positive)} >= 1 and pretrain_steps, members >= 0"
+                f"need {', '.join(positive)} >= 1 and pretrain_steps, occlusion, members >= 0"
             )
 
     def to_dict(self) -> dict:

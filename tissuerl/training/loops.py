@@ -205,6 +205,7 @@ def control(
     stop_on_success: bool = True,
     log: RunLog | None = None,
     render: Callable[[TensorDictBase, object], object] | None = None,
+    watch: Callable[[TensorDictBase], None] | None = None,
 ) -> EpisodeResult:
     """One MPC episode: plan, act, (learn), until below ``threshold_px2`` or ``max_actions``.
 
@@ -225,6 +226,8 @@ def control(
         log: per-action logging.
         render: ``render(observation_with_action, planner)`` -> frame, called before each
             action, and ``render(observation, None)`` after the last; frames are returned.
+        watch: called with every observation, the reset's and each step's (e.g. to compare
+            what vision tracked with the simulator's ground truth); it may read, not keep it.
     """
     bs = env.batch_size
     td = TensorDict({}, batch_size=bs)
@@ -233,6 +236,8 @@ def control(
     if hasattr(planner, "reset"):
         planner.reset()
     obs = env.reset(td)
+    if watch is not None:
+        watch(obs)
     if (
         threshold_px2 is None
     ):  # after the reset: a task with unreachable targets has per-target floors
@@ -258,6 +263,8 @@ def control(
             if trans.batch_size.numel():
                 learner.observe(trans)
         nxt = out.get("next")
+        if watch is not None:
+            watch(nxt)
         err = nxt.get("error_px2").squeeze(-1).clone()
         h_star, step = _planner_info(planner, obs)
         errors.append(err)
@@ -286,6 +293,7 @@ def run_lfd(
     log: RunLog | None = None,
     render: Callable | None = None,
     progress: bool = False,
+    watch: Callable[[TensorDictBase], None] | None = None,
 ) -> EpisodeResult:
     """Learning from demonstration (Algorithm 2) on one task.
 
@@ -294,7 +302,8 @@ def run_lfd(
     pretrained for ``config.pretrain_steps`` (skip with ``pretrain=False`` to reuse one
     pretrained model across tasks), then MPC runs with one online update per action until the
     error is below ``config.threshold_px2`` (the env's ``success_px2`` by default) or
-    ``config.max_actions``; ``progress`` shows a bar over the pretraining.
+    ``config.max_actions``; ``progress`` shows a bar over the pretraining; ``log``,
+    ``render`` and ``watch`` are :func:`control`'s.
     """
     if pretrain:
         if len(learner.buffers.demos) < 2:
@@ -312,4 +321,5 @@ def run_lfd(
         learner=learner,
         log=log,
         render=render,
+        watch=watch,
     )

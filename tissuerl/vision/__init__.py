@@ -2,8 +2,9 @@
 
 Colour segmentation, sub-pixel centroids, label assignment and Kalman smoothing of the
 tissue points and robot wrists (the paper's "Computer Vision Algorithm"), a TorchRL
-transform that observes any rendering env through them, frame sources, overlays, and the
-homography between two cameras' views of the tissue plane.
+transform that observes any rendering env through them, frame sources, overlays, the
+homography between two cameras' views of the tissue plane, and an audit of tracking against
+a simulator's ground truth (hidden markers, swapped labels).
 Names load from their modules on first use.
 """
 
@@ -26,6 +27,7 @@ __all__ = [
     "SimCameraSource",
     "TrackResult",
     "TrackerConfig",
+    "TrackingAudit",
     "VideoFileSource",
     "VideoWriter",
     "VisionTransform",
@@ -35,6 +37,7 @@ __all__ = [
     "draw_overlay",
     "map_px",
     "plane_homography",
+    "swapped_labels",
     "tracking_specs",
     "write_png",
     "write_video",
@@ -55,6 +58,7 @@ _WHERE = {
     "SimCameraSource": "sources",
     "TrackResult": "tracker",
     "TrackerConfig": "config",
+    "TrackingAudit": "audit",
     "VideoFileSource": "sources",
     "VideoWriter": "overlay",
     "VisionTransform": "transform",
@@ -64,6 +68,7 @@ _WHERE = {
     "draw_overlay": "overlay",
     "map_px": "homography",
     "plane_homography": "homography",
+    "swapped_labels": "audit",
     "tracking_specs": "transform",
     "write_png": "overlay",
     "write_video": "overlay",
