@@ -13,7 +13,8 @@ tracked in the rendered frames (``--obs state`` plans on the exact projections i
 Writes into ``--out``: ``logs/`` (per-action CSV through torchrl's CSVLogger, one table per
 phase), ``error.png`` (error against action number; ``explore_error.png`` in rl mode),
 ``run.mp4`` (annotated video) and ``summary.json`` (``final_error_px2``, ``actions``,
-``success``, ``wall_s``, ...).
+``success``, ``wall_s``, ...; ``tracking`` with vision in simulation: hidden marker-frames,
+frames with a swapped label, the worst tracking error).
 
 On the robot (``--backend ros``) a fault stops the run at once (``tissuerl.hardware.control``:
 E-stop, robot state or camera stale, tracking lost, the pedal up for longer than
@@ -26,8 +27,10 @@ cause and what to check, and exits with status 3 (``EXIT_ROBOT_FAULT``).
     python examples/mbrl_raven.py                      # LfD on the simulated tissue
     python examples/mbrl_raven.py --obs state --planner cem
     python examples/mbrl_raven.py --task camera --demo-map homography  # demos from another camera
+    python examples/mbrl_raven.py --task occlusion --occlusion 0.03  # keep shafts off the markers
     python examples/mbrl_raven.py --mode rl --out runs/rl
     python examples/mbrl_raven.py --mode rl --out runs/rl --resume   # after a kill
+    python examples/mbrl_raven.py --mode rl --task heterogeneous --fixed-model  # no adaptation
     python examples/mbrl_raven.py --backend ros --dry-run   # a Raven over ROS 1: check only
     python examples/mbrl_raven.py --backend ros --ros-master-uri http://raven:11311
 """
@@ -156,6 +159,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="pets planners: weight of the members' disagreement (> 0 averse, < 0 seeking)",
     )
     p.add_argument(
+        "--occlusion",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="weight of the occlusion cost while controlling (0: off): plans that predict a "
+        "wrist or instrument shaft over a marker cost more (sim backend, e.g. --task occlusion)",
+    )
+    p.add_argument(
         "--explore-risk",
         type=float,
         default=None,
@@ -170,6 +181,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--pretrain-steps", type=int, default=LfDConfig.pretrain_steps, help="LfD pretraining"
     )
     p.add_argument("--max-actions", type=int, default=150, help="most MPC actions on the task")
+    p.add_argument(
+        "--fixed-model",
+        action="store_true",
+        help="plan on the task with the model as learnt (rl: explored, lfd: pretrained), "
+        "without the online update after every action",
+    )
     p.add_argument("--checkpoint-every", type=int, default=500, help="actions (rl)")
     p.add_argument("--resume", action="store_true", help="continue from --out/checkpoint.pt")
     p.add_argument("--no-video", action="store_true")
@@ -279,7 +296,10 @@ def import_plugins(argv: list[str] | None) -> None:
 
 def main(argv: list[str] | None = None) -> dict:
     import_plugins(argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.occlusion < 0:
+        parser.error(f"--occlusion {args.occlusion}: needs a weight > 0 (or 0: off)")
     if args.dry_run:
         if args.backend != "ros":
             raise SystemExit("--dry-run checks a robot: use it with --backend ros")
@@ -325,7 +345,9 @@ def main(argv: list[str] | None = None) -> dict:
             learner = explore(args, env, model, buffers, settings, summary)
         else:
             learner = None
-        planner = make_planner(args, model, env, settings, step_px=parse_step(args.step))
+        control_settings = dataclasses.replace(settings, state_cost=occlusion_cost(args, env))
+        summary.update(occlusion=args.occlusion, online=not args.fixed_model)
+        planner = make_planner(args, model, env, control_settings, step_px=parse_step(args.step))
         model = model if uses_model else None
         result = run_on_task(args, env, model, buffers, planner, learner, target, summary)
     except RavenFault as fault:
@@ -340,6 +362,20 @@ def make_planner(args, model, env, settings, *, step_px):
 
     ws = env.workspace_px
     return make(args.planner, model, workspace_px=ws, settings=settings, step_px=step_px)
+
+
+def occlusion_cost(args, env):
+    """The planner's occlusion cost from the env's view of its instruments, or None."""
+    if args.occlusion == 0:
+        return None
+    if not hasattr(env, "instrument_view"):
+        sys.exit(
+            f"--occlusion {args.occlusion}: needs the sim backend (an env that knows how its "
+            "instruments look: instrument_view())"
+        )
+    from tissuerl.planners import OcclusionCost
+
+    return OcclusionCost(env.instrument_view(), weight=args.occlusion)
 
 
 def explore(args, env, model, buffers, settings, summary: dict):
@@ -406,6 +442,11 @@ def run_on_task(args, env, model, buffers, planner, learner, target, summary: di
     render = None if args.no_video else make_renderer(env, model if uses_model else None)
     frames: list = []  # the video so far, written if a fault stops the run
     render = render and keeping(render, frames)
+    audit = None
+    if summary["obs"] == "vision" and hasattr(env, "true_tissue_px"):
+        from tissuerl.vision import TrackingAudit  # hidden markers, swapped labels
+
+        audit = TrackingAudit(env.true_tissue_px)
     try:
         if args.mode == "lfd" and uses_model:
             lfd = LfDConfig(
@@ -416,20 +457,24 @@ def run_on_task(args, env, model, buffers, planner, learner, target, summary: di
             load_demos(args, env, learner, summary)
             summary["pretrain_steps"] = lfd.pretrain_steps
             return run_lfd(env, learner, planner, lfd, target_px=target, log=log, render=render,
-                           progress=not args.no_progress)  # fmt: skip
+                           progress=not args.no_progress, watch=audit,
+                           online=not args.fixed_model)  # fmt: skip
         return control(
             env,
             planner,
             max_actions=args.max_actions,
             target_px=target,
-            learner=learner if uses_model else None,
+            learner=learner if uses_model and not args.fixed_model else None,
             log=log,
             render=render,
+            watch=audit,
         )
     except RavenFault:
         keep_aborted(args, env, learner, log, frames, summary)
         raise
     finally:
+        if audit is not None:
+            summary["tracking"] = audit.summary()
         log.write_table()
         log.close()
 

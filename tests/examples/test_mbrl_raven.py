@@ -201,3 +201,54 @@ def test_demonstrations_from_another_camera_through_a_homography(tmp_path):
     want = math.tan(math.radians(13.0)) / math.tan(math.radians(11.5))
     assert zoom == pytest.approx(want, rel=0.01)
     check_summary(out, 4)
+
+
+def test_occlusion_aware_planning_through_vision_records_what_the_camera_lost(tmp_path):
+    """``--task occlusion --occlusion W``: the planner carries the occlusion cost of the
+    task's instruments, and the vision run's summary audits tracking against the truth."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import mbrl_raven
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    out = tmp_path / "occlusion"
+    summary = mbrl_raven.main(
+        ["--task", "occlusion", "--num-demos", "1", "--pretrain-steps", "30", *TINY,
+         "--no-video", "--occlusion", "0.5", "--out", str(out)]
+    )  # fmt: skip
+    assert summary["occlusion"] == 0.5 and summary["obs"] == "vision"
+    tracking = summary["tracking"]
+    assert tracking["frames"] == summary["actions"] + 1 and tracking["swapped"] == 0
+    assert 0 <= tracking["worst_px"] < 5.0
+    check_summary(out, 4)
+
+
+def test_occlusion_needs_a_positive_weight():
+    proc = run(["--occlusion", "-1", "--no-video", *TINY])
+    assert proc.returncode != 0 and "--occlusion -1.0: needs a weight > 0" in proc.stderr
+
+
+@pytest.mark.parametrize("mode", ["lfd", "rl"])
+def test_a_fixed_model_plans_without_learning_on_the_task(mode, tmp_path):
+    """``--fixed-model``: no online update after any action of the task (the log's loss is
+    empty), where the default learns after every one."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import mbrl_raven
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    extra = ["--num-demos", "1", "--pretrain-steps", "30"] if mode == "lfd" else RL[2:]
+    losses = {}
+    for fixed in (False, True):
+        out = tmp_path / f"{mode}-{fixed}"
+        flags = ["--fixed-model"] if fixed else []
+        summary = mbrl_raven.main(
+            ["--mode", mode, *extra, *TINY, "--obs", "state", "--no-video", "--budget", "250",
+             "--target-seed", "3", "--out", str(out), *flags]
+        )  # fmt: skip
+        assert summary["online"] is not fixed and summary["actions"] >= 1
+        rows = (out / "logs" / "control.csv").read_text().splitlines()
+        col = rows[0].split(",").index("loss")
+        losses[fixed] = [r.split(",")[col] for r in rows[1:]]
+    assert all(math.isfinite(float(v)) for v in losses[False]), losses
+    assert all(not math.isfinite(float(v)) for v in losses[True] if v), losses

@@ -294,6 +294,7 @@ def run_lfd(
     render: Callable | None = None,
     progress: bool = False,
     watch: Callable[[TensorDictBase], None] | None = None,
+    online: bool = True,
 ) -> EpisodeResult:
     """Learning from demonstration (Algorithm 2) on one task.
 
@@ -302,8 +303,9 @@ def run_lfd(
     pretrained for ``config.pretrain_steps`` (skip with ``pretrain=False`` to reuse one
     pretrained model across tasks), then MPC runs with one online update per action until the
     error is below ``config.threshold_px2`` (the env's ``success_px2`` by default) or
-    ``config.max_actions``; ``progress`` shows a bar over the pretraining; ``log``,
-    ``render`` and ``watch`` are :func:`control`'s.
+    ``config.max_actions`` (``online=False``: with the pretrained model as it is);
+    ``progress`` shows a bar over the pretraining; ``log``, ``render`` and ``watch`` are
+    :func:`control`'s.
     """
     if pretrain:
         if len(learner.buffers.demos) < 2:
@@ -318,7 +320,7 @@ def run_lfd(
         max_actions=config.max_actions,
         threshold_px2=config.threshold_px2,
         target_px=target_px,
-        learner=learner,
+        learner=learner if online else None,
         log=log,
         render=render,
         watch=watch,
