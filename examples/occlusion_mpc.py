@@ -33,7 +33,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-#: The term's weights compared by default: the one tuned on episodes 5000-5019
+#: The term's weights compared by default: the one tuned on episodes from seed 5000
 #: (``tissuerl.planners.occlusion.DEFAULT_WEIGHT``, px² per squared pixel of depth, summed over
 #: a plan's steps) and a strict one, 33x heavier.
 WEIGHTS = (0.03, 1.0)

@@ -5,7 +5,7 @@ than without the term.
 
 One bench cell (``tissuerl.bench.run_cell``, in this process): three scripted demonstrations,
 the paper's 3,000 pretraining steps, online updates, the paper's simulation MPC plus the
-occlusion cost at its default weight (``DEFAULT_WEIGHT``, tuned on episodes 5000-5019), on the
+occlusion cost at its default weight (``DEFAULT_WEIGHT``, tuned on episodes from seed 5000), on the
 episodes from seed 400 on (tests' seeds: the figures in ``docs/results.md`` come from the
 held-out ones). Without the term, the same cell hid a marker in two of these ten episodes
 (episodes 3 and 6: 18 and 6 marker-frames, 24 in all, the tracked position up to 12 px from

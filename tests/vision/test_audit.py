@@ -30,10 +30,11 @@ def test_batches_and_bad_shapes():
 
 
 def _obs(tracked, found):
+    found = torch.tensor(found)
     return TensorDict(
         tissue_px=torch.tensor(tracked, dtype=torch.float32),
-        tissue_found=torch.tensor(found),
-        batch_size=[],
+        tissue_found=found,
+        batch_size=found.shape[:-1],
     )
 
 
@@ -46,3 +47,13 @@ def test_the_audit_counts_hidden_marker_frames_swapped_frames_and_the_worst_erro
     audit(_obs(hidden, [True, True, False, False]))
     audit(_obs(TRUE[[1, 0, 2, 3]], [True] * 4))
     assert audit.summary() == {"frames": 3, "hidden": 2, "swapped": 1, "worst_px": 30.0}
+
+
+def test_over_a_batch_each_envs_labels_are_judged_against_its_own_markers():
+    # env 1's markers are env 0's, moved: its labels are right for it, wrong for env 0
+    truth = np.stack([TRUE, TRUE + 500.0])
+    audit = TrackingAudit(lambda: truth)
+    audit(_obs(truth, np.ones((2, 4), bool)))
+    assert audit.summary()["swapped"] == 0
+    audit(_obs(truth[:, [1, 0, 2, 3]], np.ones((2, 4), bool)))
+    assert audit.summary()["swapped"] == 1

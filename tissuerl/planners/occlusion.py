@@ -33,10 +33,10 @@ import torch
 
 __all__ = ["DEFAULT_WEIGHT", "InstrumentView", "OcclusionCost"]
 
-#: The weight tuned on the ``occlusion`` task's episodes 5000-5019 (LfD, the paper's
-#: simulation MPC): 0.01-0.2 hid 7-18 marker-frames of 96 without the term and reached all 20;
-#: 0.3 and more hid none but gave up a target whose marker lies under a shaft
-#: (``docs/results.md``).
+#: The weight tuned on the ``occlusion`` task's first 20 episodes from seed 5000 (LfD, the
+#: paper's simulation MPC): 0.03 and 0.1 hid 7 and 18 marker-frames, against 96 without the
+#: term, and reached all 20; heavier weights keep away from targets that need a marker under a
+#: shaft (``docs/results.md``).
 DEFAULT_WEIGHT = 0.03
 
 

@@ -46,11 +46,11 @@ class TrackingAudit:
     """Counts, over the observations of one episode, what vision hid, got wrong and swapped.
 
     Call it with each observation (``control(..., watch=audit)``); it reads ``tissue_px``
-    (tracked) and ``tissue_found``, and asks ``true_px()`` for the ground truth (an env of
-    batch ``()``).
+    (tracked) and ``tissue_found``, and asks ``true_px()`` for the ground truth; over a batch
+    of envs, a frame counts as swapped where any env's labels are.
 
     Args:
-        true_px: returns the markers' true positions now, ``[P, 2]`` pixels
+        true_px: returns the markers' true positions now, ``[*B, P, 2]`` pixels
             (``env.true_tissue_px``).
 
     Attributes:
@@ -66,9 +66,10 @@ class TrackingAudit:
         self.worst_px = 0.0
 
     def __call__(self, observation: TensorDictBase) -> None:
-        tracked = observation.get("tissue_px").detach().cpu().numpy().reshape(-1, 2)
-        found = observation.get("tissue_found").detach().cpu().numpy().reshape(-1)
-        true = np.asarray(self.true_px()).reshape(-1, 2)
+        found = observation.get("tissue_found").detach().cpu().numpy()
+        p = found.shape[-1]  # a batch of envs: each env's labels against its own markers
+        tracked = observation.get("tissue_px").detach().cpu().numpy().reshape(-1, p, 2)
+        true = np.asarray(self.true_px()).reshape(-1, p, 2)
         self.frames += 1
         self.hidden += int((~found).sum())
         self.swapped += int(swapped_labels(tracked, true).any())
