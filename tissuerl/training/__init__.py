@@ -2,7 +2,8 @@
 
 Small composable pieces: frozen configs with the paper's defaults, epsilon-greedy exploration
 over the discrete joint moves, a :class:`Learner` (model, optimiser, buffers, counters), the
-loops themselves, atomic checkpoints, per-action CSV logs and plots.
+loops themselves, atomic checkpoints, per-action CSV logs and plots; and the model-free
+baseline they are measured against (SAC from TorchRL: :func:`train_sac`, :class:`SACPolicy`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from tissuerl.training.loops import (
     run_mbrl,
 )
 from tissuerl.training.plots import plot_error_curves
+from tissuerl.training.sac import SACConfig, SACPolicy, SACRun, sac_observation, train_sac
 
 __all__ = [
     "CheckpointError",
@@ -31,6 +33,9 @@ __all__ = [
     "LfDConfig",
     "MBRLConfig",
     "RunLog",
+    "SACConfig",
+    "SACPolicy",
+    "SACRun",
     "SCALARS",
     "control",
     "linear_epsilon",
@@ -39,4 +44,6 @@ __all__ = [
     "plot_error_curves",
     "run_lfd",
     "run_mbrl",
+    "sac_observation",
+    "train_sac",
 ]
