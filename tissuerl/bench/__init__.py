@@ -11,6 +11,7 @@ The same from the command line: ``tissuerl-bench run --tasks paper surface --met
 lfd --seeds 0 1 --targets 10 --out runs/study``; ``--address`` runs it on a Ray cluster.
 """
 
+from tissuerl.bench import sac as _sac  # noqa: F401 - registers the mode "sac"
 from tissuerl.bench.cells import MODES, evaluate_controller, register_mode, run_cell
 from tissuerl.bench.report import report, summarise
 from tissuerl.bench.runner import ResultsDirError, StudyRun, read_cells, run_study

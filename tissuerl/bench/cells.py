@@ -3,7 +3,8 @@
 A *mode* turns a cell into controllers: ``mode(cell, work_dir) -> (controllers, info)`` where
 ``controllers`` maps an evaluation's label suffix to ``make(env, episode) -> (planner,
 learner or None)``, called afresh for every episode, and ``info`` is plain data on the learning
-run. :data:`MODES` holds the built-in ones (``"none"``, ``"lfd"``, ``"rl"``, ``"idle"``);
+run. :data:`MODES` holds the built-in ones (``"none"``, ``"lfd"``, ``"rl"``, ``"idle"``, and
+``"sac"``, registered by :mod:`tissuerl.bench.sac`);
 :func:`register_mode` adds a user's. :func:`run_cell` runs a cell in the calling process;
 the runner calls it inside a Ray task.
 """

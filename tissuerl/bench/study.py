@@ -38,6 +38,12 @@ __all__ = [
 #: episodes are these same ones (``benchmarks/task_cards.py``).
 HELD_OUT_SEED = 9500
 
+#: Modes whose ``Method.snapshots`` give one evaluation each (a learning run's stages).
+SNAPSHOT_MODES = ("rl", "sac")
+
+#: ``Method`` options of the MPC, which mode ``"sac"`` (a policy acts) refuses to change.
+MPC_OPTIONS = ("planner", "candidates", "horizon", "steps", "members", "risk", "explore_risk")
+
 #: How LfD may use demonstrations recorded by another camera (``Method.demo_map``).
 DEMO_MAPS = ("none", "homography")
 
@@ -62,16 +68,19 @@ class Method:
             (no model: the planner must be model-free, e.g. ``"jacobian"``), ``"lfd"``
             (pretrain on scripted demonstrations of the task, learn online per target: the
             paper's Algorithm 2), ``"rl"`` (explore, then plan with the fixed model: Algorithm
-            1), ``"idle"`` (does nothing: measures the runner's own overhead).
+            1), ``"sac"`` (model-free: train SAC for the budget, then act with its policy,
+            :mod:`tissuerl.bench.sac`; the MPC options do not apply and must be left at
+            their defaults), ``"idle"`` (does nothing: measures the runner's own overhead).
         planner: a registered planner name (``tissuerl.planners.list_planners()``).
         candidates: MPC candidates N.
         horizon: MPC horizon H.
         steps: the step rules evaluated, each ``"variable"`` (the paper's 5 / 2 / 1 px
             schedule), ``"robot"`` (8 / 4 px) or a fixed step in pixels; more than one gives
             one evaluation each.
-        budget: RL exploration actions.
-        explore_envs: tissues explored side by side (RL).
-        snapshots: fractions of the RL budget whose model is evaluated (one evaluation each).
+        budget: RL exploration actions (SAC: training actions).
+        explore_envs: tissues explored side by side (RL, SAC).
+        snapshots: fractions of the RL budget whose model is evaluated (SAC: whose policy),
+            one evaluation each.
         demos: scripted demonstrations (LfD), recorded in the cell.
         demo_path: a demonstration file or directory (``*.mkv``, ``*.bag``) to learn from
             instead of scripted ones (LfD); on a cluster, a path every node can read.
@@ -124,6 +133,15 @@ class Method:
                 raise StudyConfigError(f"a step is 'variable', 'robot' or pixels > 0, got {step!r}")
         if self.demo_map not in DEMO_MAPS:
             raise StudyConfigError(f"demo_map is one of {DEMO_MAPS}, got {self.demo_map!r}")
+        if self.mode == "sac":  # a policy acts: options of the MPC would be silently ignored
+            defaults = {f.name: f.default for f in dataclasses.fields(Method)}
+            defaults["steps"] = ("variable",)
+            changed = [n for n in MPC_OPTIONS if getattr(self, n) != defaults[n]]
+            if changed:
+                raise StudyConfigError(
+                    f"mode 'sac' acts with its own policy: {', '.join(changed)} do not apply; "
+                    "leave them at their defaults"
+                )
         if not all(0.0 < f <= 1.0 for f in self.snapshots):
             raise StudyConfigError(f"snapshots are fractions in (0, 1], got {self.snapshots}")
         positive = ("candidates", "horizon", "budget", "explore_envs", "demos")
@@ -142,7 +160,7 @@ class Method:
     def evaluations(self) -> list[tuple[str, float, str | float]]:
         """``(suffix, snapshot fraction, step)`` of each evaluation; the suffix is empty where
         the method has one evaluation."""
-        snaps = self.snapshots if self.mode == "rl" else (1.0,)
+        snaps = self.snapshots if self.mode in SNAPSHOT_MODES else (1.0,)
         out = []
         for frac in snaps:
             for step in self.steps:
@@ -173,6 +191,7 @@ register_method("lfd-cem", Method(mode="lfd", planner="cem"))
 register_method("rl-cem", Method(mode="rl", planner="cem"))
 register_method("lfd-pets", Method(mode="lfd", planner="pets"))
 register_method("rl-pets", Method(mode="rl", planner="pets"))
+register_method("sac", Method(mode="sac", budget=20_000))
 register_method("idle", Method(mode="idle"))
 
 
