@@ -8,7 +8,10 @@ variable step), updating the model online until the total error is below the tas
 threshold (50 px²). As in the paper the loop closes through the camera: the markers are
 tracked in the rendered frames (``--obs state`` plans on the exact projections instead).
 ``--mode rl`` explores with epsilon-greedy first (Algorithm 1), with checkpoints and
-``--resume``; ``--task`` and ``--planner`` take any registered name.
+``--resume``; ``--mode sac`` is the model-free baseline: it trains SAC (TorchRL's) for
+``--budget`` actions on the simulated task (state observations, ``--explore-envs`` tissues
+side by side), then its policy acts on the target instead of a planner; ``--task`` and
+``--planner`` take any registered name.
 
 Writes into ``--out``: ``logs/`` (per-action CSV through torchrl's CSVLogger, one table per
 phase), ``error.png`` (error against action number; ``explore_error.png`` in rl mode),
@@ -28,6 +31,7 @@ cause and what to check, and exits with status 3 (``EXIT_ROBOT_FAULT``).
     python examples/mbrl_raven.py --task camera --demo-map homography  # demos from another camera
     python examples/mbrl_raven.py --mode rl --out runs/rl
     python examples/mbrl_raven.py --mode rl --out runs/rl --resume   # after a kill
+    python examples/mbrl_raven.py --mode sac --budget 5000 --out runs/sac  # model-free SAC
     python examples/mbrl_raven.py --backend ros --dry-run   # a Raven over ROS 1: check only
     python examples/mbrl_raven.py --backend ros --ros-master-uri http://raven:11311
 """
@@ -123,8 +127,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="sim backend: markers tracked in the rendered camera frames (vision, the paper's "
         "loop) or the simulator's exact projections (state); the robot always uses vision",
     )
-    p.add_argument("--mode", choices=("lfd", "rl"), default="lfd")
-    p.add_argument("--planner", choices=list_planners(), default="random")
+    p.add_argument(
+        "--mode",
+        choices=("lfd", "rl", "sac"),
+        default="lfd",
+        help="lfd (Algorithm 2), rl (Algorithm 1) or sac (model-free: a SAC policy acts)",
+    )
+    p.add_argument(
+        "--planner", choices=list_planners(), default="random", help="MPC planner (not sac)"
+    )
     p.add_argument("--demos", type=Path, help="demonstration video(s) or folder (lfd)")
     p.add_argument("--num-demos", type=int, default=3, help="scripted demos made without --demos")
     p.add_argument(
@@ -163,7 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="rl with a pets planner: the risk while exploring (e.g. -1 seeks disagreement)",
     )
     p.add_argument(
-        "--budget", type=int, default=MBRLConfig.exploration_actions, help="exploration (rl)"
+        "--budget",
+        type=int,
+        default=MBRLConfig.exploration_actions,
+        help="exploration actions (rl), training actions (sac)",
     )
     p.add_argument("--explore-envs", type=int, default=1, help="tissues explored side by side")
     p.add_argument(
@@ -321,12 +335,14 @@ def main(argv: list[str] | None = None) -> dict:
             risk=args.risk,
         )
         summary.update(members=members, risk=args.risk)
-        if uses_model and args.mode == "rl":
-            learner = explore(args, env, model, buffers, settings, summary)
+        learner = None
+        if args.mode == "sac":  # model-free: the trained policy acts, nothing is planned
+            planner, model = train_sac_policy(args, env, summary), None
         else:
-            learner = None
-        planner = make_planner(args, model, env, settings, step_px=parse_step(args.step))
-        model = model if uses_model else None
+            if uses_model and args.mode == "rl":
+                learner = explore(args, env, model, buffers, settings, summary)
+            planner = make_planner(args, model, env, settings, step_px=parse_step(args.step))
+            model = model if uses_model else None
         result = run_on_task(args, env, model, buffers, planner, learner, target, summary)
     except RavenFault as fault:
         abort(args, env, target, fault, summary, t0)  # exits with EXIT_ROBOT_FAULT
@@ -394,6 +410,23 @@ def explore(args, env, model, buffers, settings, summary: dict):
     )
     summary["exploration_actions"] = learner.actions
     return learner
+
+
+def train_sac_policy(args, env, summary: dict):
+    """The model-free baseline: SAC (TorchRL's) trained on the simulated task, its policy."""
+    from tissuerl.training import SACConfig, train_sac
+
+    if args.backend != "sim" or args.resume:
+        raise SystemExit("--mode sac trains in simulation from scratch: --backend sim, no --resume")
+    batch = {"batch_size": [args.explore_envs]} if args.explore_envs > 1 else {}
+    # state observations: SAC's actions are cheap, its thousands of them need no rendering
+    xenv = tissuerl.make(args.task, seed=args.seed, obs_source="state", **batch)
+    run = train_sac(xenv, SACConfig(seed=args.seed), actions=args.budget,
+                    progress=not args.no_progress)  # fmt: skip
+    xenv.close()
+    summary.update(planner="sac", training_actions=run.actions, updates=run.updates,
+                   training_episodes=run.episodes, training_successes=run.successes)  # fmt: skip
+    return run.policy
 
 
 def run_on_task(args, env, model, buffers, planner, learner, target, summary: dict):
@@ -500,7 +533,7 @@ def write_results(args, env, result, target, summary: dict, t0: float) -> None:
 
     errors = result.errors.reshape(-1).tolist()
     plot_error_curves(
-        {f"{args.mode} / {args.planner}": errors},
+        {f"{args.mode} / {summary['planner']}": errors},
         args.out / "error.png",
         threshold_px2=float(env.episode_success_px2.reshape(-1)[0]),
         title=f"{args.mode.upper()} on the {args.backend} backend ({args.task})",

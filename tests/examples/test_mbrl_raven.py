@@ -201,3 +201,17 @@ def test_demonstrations_from_another_camera_through_a_homography(tmp_path):
     want = math.tan(math.radians(13.0)) / math.tan(math.radians(11.5))
     assert zoom == pytest.approx(want, rel=0.01)
     check_summary(out, 4)
+
+
+def test_sac_mode_trains_a_policy_that_then_acts_on_the_target(tmp_path):
+    """``--mode sac``: SAC trains on the simulated task (state observations, two tissues side
+    by side), then its policy closes the loop through the camera like a planner would."""
+    out = tmp_path / "sac"
+    proc = run(["--mode", "sac", "--budget", "40", "--explore-envs", "2", *TINY, "--out", str(out)])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = check_summary(out, 4)
+    assert summary["mode"] == "sac" and summary["planner"] == "sac"
+    assert summary["training_actions"] == 40 and summary["updates"] == 0  # within the warm-up
+    assert summary["obs"] == "vision" and (out / "run.mp4").stat().st_size > 1000
+    refused = run(["--mode", "sac", "--resume", *TINY, "--out", str(tmp_path / "again")])
+    assert refused.returncode != 0 and "--mode sac trains in simulation" in refused.stderr
