@@ -226,3 +226,34 @@ def test_camera_shift_lfd(tmp_path):
     for name in ("error_curves.png", "success_vs_budget.png"):
         check_png(out / name)
     assert len(cell_files(study)) == len(labels)
+
+
+def test_sample_efficiency(tmp_path):
+    out, study = tmp_path / "out", tmp_path / "study"
+    args = ["--tasks", "paper", "--targets", "1", "--actions", "3", "--explore-envs", "2"]
+    args += ["--rl-budget", "60", "--rl-snapshots", "0.5,1", "--sac-budget", "40"]
+    args += ["--sac-snapshots", "0.25,1", "--demos", "1", "--pretrain-steps", "20"]
+    args += [*TINY_MPC, "--out", str(out), "--study-dir", str(study), "--workers", "2"]
+    stdout = run("examples/sample_efficiency.py", args, tmp_path)
+    check_png(out / "success_vs_actions.png")
+    table = (out / "sample_efficiency.md").read_text()
+    assert table.strip() in stdout
+    labels = ["MBRL", "LfD, 1 demos", "SAC"]  # MBRL, LfD, SAC, whatever the cells' order
+    for label in labels:
+        assert f"| `paper` | {label} |" in table, label
+    results = json.loads((out / "sample_efficiency.json").read_text())["results"]
+    assert [r["method"] for r in results] == labels
+    points = {r["method"]: [x for x, _ in r["points"]] for r in results}
+    assert points["MBRL"] == [30, 60] and points["SAC"] == [10, 40]
+    demo = points["LfD, 1 demos"][0]
+    assert demo > 10 and points["LfD, 1 demos"] == [demo, demo + 1, demo + 2, demo + 3]
+    for r in results:
+        assert all(0.0 <= s <= 1.0 for _, s in r["points"]) and r["episodes"] == 1
+        reach = r["goal"]["actions"]
+        assert reach is None or reach in points[r["method"]]
+    with open(out / "sample_efficiency.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 2 + 4 + 2
+    assert (out / "report.md").exists() and len(cell_files(study)) == 3
+    cells = cell_files(study)
+    run("examples/sample_efficiency.py", args, tmp_path)  # resumed: read back, not recomputed
+    assert cell_files(study) == cells
