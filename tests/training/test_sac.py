@@ -1,6 +1,7 @@
 """The SAC baseline's pieces: observation, policy as a Planner, training loop, seeding, errors.
 
-The loop runs on the kinematic toy (microseconds per step) with tiny budgets.
+The loop runs on the kinematic toy (microseconds per step) with tiny budgets; the one learning
+check, on the simulated tissue, is marked slow.
 """
 
 from __future__ import annotations
@@ -131,3 +132,19 @@ def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match=r"snapshots must lie in \[1, 10\]"):
         train_sac(env, TINY, actions=10, snapshots=[11])
 
+
+@pytest.mark.slow
+def test_sac_learns_the_paper_task():
+    """The shipped settings on the simulated tissue: after 3,000 actions (1,000 random, then
+    one update per action) the policy reaches the threshold on at least 5 of 10 of the tests'
+    own episodes (seeds from 300; measured 6 of 10; the untrained policy reaches none, and
+    the study in docs/results.md measured 55 % of its held-out episodes at 3,000 actions)."""
+    import tissuerl
+    from tissuerl.bench.cells import episode_seeds, evaluate_controller
+
+    env = tissuerl.make("paper", batch_size=[5], num_threads=1)
+    run = train_sac(env, SACConfig(seed=0), actions=3000)
+    env.close()
+    out = evaluate_controller("paper", lambda e, i: (run.policy, None),
+                              episode_seeds("paper", 300, 10), actions=150)  # fmt: skip
+    assert sum(a >= 0 for a in out["success_action"]) >= 5, out["success_action"]
