@@ -6,7 +6,9 @@ torchrl's ``CEMPlanner`` with ``optim_steps=1`` (one round of sampling and scori
 random shooting) and the same candidates, horizon and network over a ``ModelBasedEnvBase``.
 Then the uncertainty-aware planner at the robot settings: a ``TissueDynamicsEnsemble`` of
 K = 5 by its mean (one fused network) and by trajectory sampling over its members, without
-and with the risk term, each beside the single model's figure of the same run.
+and with the risk term, each beside the single model's figure of the same run; and the
+occlusion-aware planner (``state_cost=OcclusionCost(...)``, the ``occlusion`` task's view)
+beside the plain one at both settings.
 Prints the medians, their ratio and the peak resident memory added by our planner.
 
 Run:  python benchmarks/bench_planners.py            (2 threads, as on the target machine)
@@ -35,7 +37,7 @@ from torchrl.modules.planners import CEMPlanner
 
 from tissuerl.costs import total_error
 from tissuerl.models import TissueDynamics, TissueDynamicsEnsemble
-from tissuerl.planners import RandomShooting
+from tissuerl.planners import InstrumentView, OcclusionCost, RandomShooting
 
 P, A = 4, 2
 TISSUE = torch.tensor([[300.0, 250.0], [340.0, 250.0], [300.0, 290.0], [340.0, 290.0]])
@@ -152,6 +154,22 @@ def main(argv: list[str] | None = None) -> None:
             f"ensemble K={args.members} ({label:>15}) N= 10000 H=12: median "
             f"{statistics.median(t) * 1e3:7.2f} ms  min {min(t) * 1e3:6.2f} ms  "
             f"= {statistics.median(t) / single:4.1f}x the single model"
+        )
+
+    # The occlusion task's instruments as its camera sees them (TissueEnv.instrument_view()),
+    # written out so that the benchmark loads no MuJoCo scene.
+    view = InstrumentView(
+        vanishing_px=torch.tensor([[1812.32, 240.5], [-1169.32, 240.5]]),
+        shaft_half_width_px=torch.tensor([14.06, 14.06]),
+        wrist_radius_px=7.92,
+        marker_radius_px=6.31,
+    )
+    for n, h in [(10_000, 12), (5_000, 5)]:
+        _, t, _ = time_planner(model, n, h, state_cost=OcclusionCost(view))
+        plain = statistics.median(results[(n, h)])
+        print(
+            f"with OcclusionCost N={n:>6} H={h:>2}: median {statistics.median(t) * 1e3:7.2f} ms  "
+            f"min {min(t) * 1e3:6.2f} ms  = {statistics.median(t) / plain:4.1f}x without"
         )
 
     if dev.type == "cpu":

@@ -40,7 +40,7 @@ __all__ = ["DEFAULT_WEIGHT", "InstrumentView", "OcclusionCost"]
 DEFAULT_WEIGHT = 0.03
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # tensors: compare their values yourself
 class InstrumentView:
     """How the instruments look in one camera, in pixels.
 
@@ -136,6 +136,13 @@ class OcclusionCost:
         Returns:
             ``[..., P]`` depth in pixels.
         """
+        return self._depth(tissue_px, robot_px).movedim(0, -1)
+
+    def _depth(self, tissue_px: torch.Tensor, robot_px: torch.Tensor) -> torch.Tensor:
+        """:meth:`depth_px` as ``[P, ...]``. It works on one coordinate plane at a time with the
+        leading dims last: the rollouts hold their candidates as ``[P, 2, B, N]`` and pass views
+        of it, so moving the dims back is free and every op streams contiguous memory (on the
+        ``[..., P, 2]`` views themselves the cost took 10x the plan it was added to)."""
         if robot_px.shape[-2] != self.view.num_arms:
             raise ValueError(
                 f"OcclusionCost: the view has {self.view.num_arms} instruments, robot_px has "
@@ -143,19 +150,21 @@ class OcclusionCost:
             )
         vanish, half, cap = self._geometry(robot_px.device)
         margin = self.view.marker_radius_px + self.clearance_px
-        m = tissue_px.unsqueeze(-2)  # [..., P, 1, 2] against [..., 1, A, 2]
-        w = robot_px.unsqueeze(-3)
-        axis = w - vanish  # from V to the wrist
-        length = axis.norm(dim=-1).clamp_min(1e-6)  # [..., 1, A]
-        e = axis / length.unsqueeze(-1)
-        q = m - vanish
-        s = (q * e).sum(-1)  # distance from V along the axis
-        perp = (q[..., 0] * e[..., 1] - q[..., 1] * e[..., 0]).abs()
+        lead = (1,) * (tissue_px.dim() - 2)
+        m = tissue_px.movedim((-2, -1), (0, 1)).unsqueeze(1)  # [P, 1, 2, ...]
+        w = robot_px.movedim((-2, -1), (0, 1)).unsqueeze(0)  # [1, A, 2, ...]
+        vu, vv = (vanish[:, c].view(1, -1, *lead) for c in (0, 1))
+        half, cap = half.view(1, -1, *lead), cap.view(1, -1, *lead)
+        au, av = w[:, :, 0] - vu, w[:, :, 1] - vv  # from V to the wrist
+        length = torch.hypot(au, av).clamp_min(1e-6)
+        eu, ev = au / length, av / length
+        qu, qv = m[:, :, 0] - vu, m[:, :, 1] - vv
+        s = qu * eu + qv * ev  # distance from V along the axis
+        perp = (qu * ev - qv * eu).abs()
         shaft = half * s / length + margin - perp
         shaft = torch.where((s >= length) & (half > 0), shaft, torch.zeros_like(shaft))
-        disc = cap + margin - (m - w).norm(dim=-1)
-        depth = torch.maximum(shaft, disc).clamp_min(0.0)  # [..., P, A]
-        return depth.amax(dim=-1)
+        disc = cap + margin - torch.hypot(m[:, :, 0] - w[:, :, 0], m[:, :, 1] - w[:, :, 1])
+        return torch.maximum(shaft, disc).clamp_min(0.0).amax(dim=1)  # [P, ...]
 
     def covered(self, tissue_px: torch.Tensor, robot_px: torch.Tensor) -> torch.Tensor:
         """``[..., P]`` bool: the marker lies inside a cover (with the clearance)."""
@@ -163,7 +172,7 @@ class OcclusionCost:
 
     def __call__(self, tissue_px: torch.Tensor, robot_px: torch.Tensor) -> torch.Tensor:
         """The cost ``[...]``, px²: ``weight`` times the summed squared depths."""
-        return self.depth_px(tissue_px, robot_px).square().sum(-1).mul(self.weight)
+        return self._depth(tissue_px, robot_px).square().sum(0).mul(self.weight)
 
     def __repr__(self) -> str:
         return f"OcclusionCost(weight={self.weight}, clearance_px={self.clearance_px})"
