@@ -71,7 +71,12 @@ def check_homography(demo: Path, task: str, states: int, seed: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> str:
-    from fig7_step_size import add_mpc_options, add_study_options, report_study
+    from fig7_step_size import (
+        add_held_out_options,
+        add_mpc_options,
+        add_study_options,
+        report_study,
+    )
 
     from tissuerl.demos import record_scripted_demos
     from tissuerl.envs import task_entry
@@ -80,12 +85,9 @@ def main(argv: list[str] | None = None) -> str:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("runs/camera_shift"), help="report outputs")
     p.add_argument("--task", default="camera", help="a task whose demos come from another camera")
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-demos", type=int, default=3)
     p.add_argument("--pretrain-steps", type=int, default=LfDConfig.pretrain_steps)
-    p.add_argument("--targets", type=int, default=20)
-    p.add_argument("--target-seed", type=int, default=None, help="default: the bench's")
-    p.add_argument("--actions", type=int, default=150)
+    add_held_out_options(p)
     p.add_argument("--check-states", type=int, default=20, help="states the homography maps")
     add_mpc_options(p)
     add_study_options(p, "runs/camera_shift_study")

@@ -53,6 +53,16 @@ def add_mpc_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_held_out_options(p: argparse.ArgumentParser) -> None:
+    """``--seed`` of the learning runs, and the held-out evaluation of a study beyond the
+    paper: ``--targets`` episodes from ``--target-seed`` on (default: the bench's held-out
+    seeds), at most ``--actions`` actions each."""
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--targets", type=int, default=20)
+    p.add_argument("--target-seed", type=int, default=None, help="default: the bench's")
+    p.add_argument("--actions", type=int, default=150)
+
+
 def add_study_options(p: argparse.ArgumentParser, study_dir: str) -> None:
     """``--study-dir``, ``--workers`` and ``--no-progress`` of a figure's study."""
     p.add_argument(

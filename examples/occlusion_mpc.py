@@ -58,7 +58,12 @@ def methods(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> str:
-    from fig7_step_size import add_mpc_options, add_study_options, report_study
+    from fig7_step_size import (
+        add_held_out_options,
+        add_mpc_options,
+        add_study_options,
+        report_study,
+    )
 
     from tissuerl.training import LfDConfig
 
@@ -67,12 +72,9 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--task", default="occlusion", help="a task observed through vision")
     p.add_argument("--planner", default="random", help="a planner over a model")
     p.add_argument("--weights", type=float, nargs="+", default=list(WEIGHTS), metavar="W")
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-demos", type=int, default=3)
     p.add_argument("--pretrain-steps", type=int, default=LfDConfig.pretrain_steps)
-    p.add_argument("--targets", type=int, default=20)
-    p.add_argument("--target-seed", type=int, default=None, help="default: the bench's")
-    p.add_argument("--actions", type=int, default=150)
+    add_held_out_options(p)
     add_mpc_options(p)
     add_study_options(p, "runs/occlusion_study")
     args = p.parse_args(argv)

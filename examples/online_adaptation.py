@@ -45,19 +45,21 @@ def methods(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> str:
-    from fig7_step_size import add_mpc_options, add_study_options, report_study
+    from fig7_step_size import (
+        add_held_out_options,
+        add_mpc_options,
+        add_study_options,
+        report_study,
+    )
 
     from tissuerl.training import MBRLConfig
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("runs/online"), help="report outputs")
     p.add_argument("--task", default="heterogeneous", help="a task with a new tissue per episode")
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--budget", type=int, default=MBRLConfig.exploration_actions)
     p.add_argument("--explore-envs", type=int, default=5)
-    p.add_argument("--targets", type=int, default=20)
-    p.add_argument("--target-seed", type=int, default=None, help="default: the bench's")
-    p.add_argument("--actions", type=int, default=150)
+    add_held_out_options(p)
     add_mpc_options(p)
     add_study_options(p, "runs/online_study")
     args = p.parse_args(argv)

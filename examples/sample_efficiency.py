@@ -168,7 +168,12 @@ def plot(rows: list[dict], tasks: list[str], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from fig7_step_size import add_mpc_options, add_study_options, report_study
+    from fig7_step_size import (
+        add_held_out_options,
+        add_mpc_options,
+        add_study_options,
+        report_study,
+    )
 
     from tissuerl.bench import Study, read_cells
     from tissuerl.training import LfDConfig
@@ -176,7 +181,6 @@ def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("runs/sample_efficiency"), help="outputs")
     p.add_argument("--tasks", nargs="+", default=["paper", "viscoelastic"])
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rl-budget", type=int, default=2000, help="MBRL exploration actions")
     p.add_argument("--rl-snapshots", type=fractions, default=(0.05, 0.1, 0.15, 0.25, 0.5, 1.0),
                    help="fractions of the MBRL budget evaluated (comma-separated)")  # fmt: skip
@@ -187,9 +191,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--explore-envs", type=int, default=5, help="tissues side by side (MBRL, SAC)")
     p.add_argument("--demos", type=int, nargs="+", default=[1, 3], help="LfD demonstrations")
     p.add_argument("--pretrain-steps", type=int, default=LfDConfig.pretrain_steps)
-    p.add_argument("--targets", type=int, default=20)
-    p.add_argument("--target-seed", type=int, default=None, help="default: the bench's")
-    p.add_argument("--actions", type=int, default=150)
+    add_held_out_options(p)
     add_mpc_options(p)
     add_study_options(p, "runs/sample_efficiency_study")
     args = p.parse_args(argv)

@@ -57,14 +57,18 @@ def methods(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> str:
-    from fig7_step_size import add_mpc_options, add_study_options, report_study
+    from fig7_step_size import (
+        add_held_out_options,
+        add_mpc_options,
+        add_study_options,
+        report_study,
+    )
 
     from tissuerl.training import LfDConfig
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("runs/uncertainty"), help="report outputs")
     p.add_argument("--tasks", nargs="+", default=["paper", "heterogeneous"])
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument("--members", type=int, default=5, help="ensemble size K")
     p.add_argument("--risk", type=float, default=1.0, help="weight of the disagreement")
     p.add_argument("--explore-risk", type=float, default=-1.0, help="risk while exploring (RL)")
@@ -72,9 +76,7 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--pretrain-steps", type=int, default=LfDConfig.pretrain_steps)
     p.add_argument("--budget", type=int, default=1000, help="RL exploration actions")
     p.add_argument("--explore-envs", type=int, default=5)
-    p.add_argument("--targets", type=int, default=20)
-    p.add_argument("--target-seed", type=int, default=None, help="default: the bench's")
-    p.add_argument("--actions", type=int, default=150)
+    add_held_out_options(p)
     add_mpc_options(p)
     add_study_options(p, "runs/uncertainty_study")
     args = p.parse_args(argv)

@@ -65,3 +65,16 @@ def read_table(path: Path, rows: int) -> tuple[list[str], list[list[float]]]:
 def cell_files(study_dir: Path) -> dict[str, bytes]:
     """The cell results of a study directory, as bytes."""
     return {p.name: p.read_bytes() for p in sorted((study_dir / "cells").glob("*.json"))}
+
+
+def check_report(out: Path, stdout: str, labels: list[str], study: Path) -> str:
+    """A study script's report in ``out``: printed whole, a row per method label, both plots,
+    and one cell per method in the results directory ``study``; returns its Markdown."""
+    markdown = (out / "report.md").read_text()
+    assert markdown.strip() in stdout
+    for label in labels:
+        assert f"| {label} |" in markdown, label
+    for name in ("error_curves.png", "success_vs_budget.png"):
+        check_png(out / name)
+    assert len(cell_files(study)) == len(labels)
+    return markdown

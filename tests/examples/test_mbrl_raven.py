@@ -33,6 +33,16 @@ def run(args: list[str], timeout: float = 420) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
+def in_process():
+    """The script as a module, so that a test calls its ``main`` in this process."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        import mbrl_raven
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    return mbrl_raven
+
+
 def buffers(state: dict) -> MixedReplayBuffer:
     out = MixedReplayBuffer(make_buffer(1000), make_buffer(1000))
     out.load_state_dict(state)
@@ -119,11 +129,7 @@ def test_default_lfd_mode_with_given_demonstrations(scripted_demos, tmp_path):
 
 @pytest.mark.parametrize("planner", ["cem", "jacobian"])
 def test_other_planners_run_in_process(planner, tmp_path):
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import mbrl_raven
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    mbrl_raven = in_process()
     out = tmp_path / planner
     summary = mbrl_raven.main(
         [*RL, "--budget", "30", *TINY, "--planner", planner, "--no-video", "--out", str(out)]
@@ -136,11 +142,7 @@ def test_other_planners_run_in_process(planner, tmp_path):
 def test_pets_explores_seeking_disagreement_and_plans_risk_averse(tmp_path):
     """``--planner pets``: an ensemble of ``--members`` models is learnt, explored with
     ``--explore-risk`` and planned over with ``--risk``; the summary says which."""
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import mbrl_raven
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    mbrl_raven = in_process()
     out = tmp_path / "pets"
     args = [*RL, "--budget", "30", *TINY, "--planner", "pets", "--members", "3", "--risk", "1"]
     summary = mbrl_raven.main([*args, "--explore-risk", "-1", "--no-video", "--out", str(out)])
@@ -161,11 +163,7 @@ def test_pets_explores_seeking_disagreement_and_plans_risk_averse(tmp_path):
 def test_a_named_task_in_both_modes(task, mode, tmp_path):
     """``--task``: the summary judges success against the task's own (floor-raised) threshold,
     and LfD records its demonstrations on the task's tissue."""
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import mbrl_raven
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    mbrl_raven = in_process()
     out = tmp_path / task
     extra = ["--num-demos", "1", "--pretrain-steps", "30"] if mode == "lfd" else RL[2:]
     summary = mbrl_raven.main(
@@ -183,11 +181,7 @@ def test_demonstrations_from_another_camera_through_a_homography(tmp_path):
     """``--task camera --demo-map homography``: the demonstrations (recorded by the paper's
     camera) are mapped into this camera's images; the summary's homography is the camera
     change, turned 25 degrees and zoomed 13 % (tan 13 deg / tan 11.5 deg)."""
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import mbrl_raven
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    mbrl_raven = in_process()
     out = tmp_path / "camera"
     summary = mbrl_raven.main(
         ["--task", "camera", "--num-demos", "1", "--pretrain-steps", "30", *TINY, "--obs",
@@ -206,11 +200,7 @@ def test_demonstrations_from_another_camera_through_a_homography(tmp_path):
 def test_occlusion_aware_planning_through_vision_records_what_the_camera_lost(tmp_path):
     """``--task occlusion --occlusion W``: the planner carries the occlusion cost of the
     task's instruments, and the vision run's summary audits tracking against the truth."""
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import mbrl_raven
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    mbrl_raven = in_process()
     out = tmp_path / "occlusion"
     summary = mbrl_raven.main(
         ["--task", "occlusion", "--num-demos", "1", "--pretrain-steps", "30", *TINY,
@@ -232,11 +222,7 @@ def test_occlusion_needs_a_positive_weight():
 def test_a_fixed_model_plans_without_learning_on_the_task(mode, tmp_path):
     """``--fixed-model``: no online update after any action of the task (the log's loss is
     empty), where the default learns after every one."""
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        import mbrl_raven
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
+    mbrl_raven = in_process()
     extra = ["--num-demos", "1", "--pretrain-steps", "30"] if mode == "lfd" else RL[2:]
     losses = {}
     for fixed in (False, True):

@@ -8,7 +8,7 @@ import csv
 import json
 import re
 
-from script_runs import NUMBER, TINY_MPC, cell_files, check_png, run
+from script_runs import NUMBER, TINY_MPC, cell_files, check_png, check_report, run
 
 
 def test_uncertainty_mpc(tmp_path):
@@ -19,16 +19,10 @@ def test_uncertainty_mpc(tmp_path):
     stdout = run("examples/uncertainty_mpc.py", args, tmp_path)
     kinds = ["1 model", "mean of 2", "members", "members, risk 1"]
     labels = [f"{m}, {k}" for m in ("LfD", "RL 60") for k in kinds] + ["RL 60, seek, risk 1"]
-    markdown = (out / "report.md").read_text()
-    assert markdown.strip() in stdout
-    for label in labels:
-        assert f"| {label} |" in markdown, label
+    check_report(out, stdout, labels, study)
     with open(out / "report.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert [r["method"] for r in rows] == labels
-    for name in ("error_curves.png", "success_vs_budget.png"):
-        check_png(out / name)
-    assert len(cell_files(study)) == len(labels)
 
 
 def test_camera_shift_lfd(tmp_path):
@@ -38,16 +32,10 @@ def test_camera_shift_lfd(tmp_path):
     stdout = run("examples/camera_shift_lfd.py", [*args, "--workers", "2"], tmp_path)
     labels = ["LfD, as recorded", "LfD, through a homography", "LfD, recorded by this camera",
               "Jacobian servo"]  # fmt: skip
-    markdown = (out / "report.md").read_text()
-    assert markdown.strip() in stdout
-    for label in labels:
-        assert f"| {label} |" in markdown, label
+    check_report(out, stdout, labels, study)
     check = json.loads((out / "homography.json").read_text())
     assert check["states"] == 2 and 0 <= check["mean_px"] <= check["max_px"] < 1.0
     assert re.search(rf"homography over 2 settled states: mean {NUMBER} px", stdout)
-    for name in ("error_curves.png", "success_vs_budget.png"):
-        check_png(out / name)
-    assert len(cell_files(study)) == len(labels)
 
 
 def test_occlusion_mpc(tmp_path):
@@ -55,11 +43,10 @@ def test_occlusion_mpc(tmp_path):
     args = ["--targets", "1", "--actions", "3", "--num-demos", "1", "--pretrain-steps", "20"]
     args += ["--weights", "0.5", *TINY_MPC, "--out", str(out), "--study-dir", str(study)]
     stdout = run("examples/occlusion_mpc.py", [*args, "--workers", "2"], tmp_path)
-    markdown = (out / "report.md").read_text()
-    assert markdown.strip() in stdout
+    labels = ["LfD, without the term", "LfD, occlusion term 0.5"]
+    markdown = check_report(out, stdout, labels, study)
     assert "| hidden marker-frames (episodes) | swapped frames | worst tracking px |" in markdown
-    for label in ("LfD, without the term", "LfD, occlusion term 0.5"):
-        # a row per method, with the tracking audit's three columns filled
+    for label in labels:  # each row has the tracking audit's three columns filled
         assert re.search(
             rf"\| {label} \|(?: [^|]+ \|){{4}} \d+ \(\d\) \| \d+ \| {NUMBER} \|", markdown
         )
@@ -69,8 +56,6 @@ def test_occlusion_mpc(tmp_path):
         (episodes,) = c["evaluations"].values()
         (tracking,) = episodes["tracking"]
         assert 2 <= tracking["frames"] <= 4 and tracking["swapped"] == 0
-    for name in ("error_curves.png", "success_vs_budget.png"):
-        check_png(out / name)
 
 
 def test_online_adaptation(tmp_path):
@@ -78,14 +63,11 @@ def test_online_adaptation(tmp_path):
     args = ["--budget", "40", "--explore-envs", "2", "--targets", "1", "--actions", "3"]
     args += [*TINY_MPC, "--out", str(out), "--study-dir", str(study), "--workers", "2"]
     stdout = run("examples/online_adaptation.py", args, tmp_path)
-    markdown = (out / "report.md").read_text()
-    assert markdown.strip() in stdout
-    for label in ("RL, fixed model", "RL, learning online", "Jacobian servo"):
-        assert f"| `heterogeneous` | {label} |" in markdown, label
+    labels = ["RL, fixed model", "RL, learning online", "Jacobian servo"]
+    markdown = check_report(out, stdout, labels, study)
+    assert all(f"| `heterogeneous` | {label} |" in markdown for label in labels)
     cells = [json.loads(b) for b in cell_files(study).values()]
     assert sorted(str(c["cell"]["method"]["online"]) for c in cells) == ["None", "None", "True"]
-    for name in ("error_curves.png", "success_vs_budget.png"):
-        check_png(out / name)
 
 
 def test_sample_efficiency(tmp_path):
