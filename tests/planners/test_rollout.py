@@ -134,9 +134,9 @@ def test_shape_errors_name_the_expected_layout():
             *args, torch.zeros(4, 2, 1, 5)
         )
     rollout = CandidateRollout(model)
-    for bad in (torch.zeros(6, 2, 1, 5), torch.zeros(4, 2, 3, 5)):  # wrong 2A, wrong B
+    for bad in (torch.zeros(6, 2, 1, 5), torch.zeros(4, 2, 3, 5)):  # wrong D A, wrong B
         with pytest.raises(
-            ValueError, match=r"^displacement must be \[2A, H, B, N\] = \[4, H, 1, N\], got \("
+            ValueError, match=r"^displacement must be \[D A, H, B, N\] = \[4, H, 1, N\], got \("
         ):
             rollout.prefix_costs(*args, bad)
 

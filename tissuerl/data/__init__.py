@@ -2,6 +2,18 @@
 
 from __future__ import annotations
 
-from tissuerl.data.buffers import TRANSITION_KEYS, MixedReplayBuffer, make_buffer, to_transitions
+from tissuerl.data.buffers import (
+    TRANSITION_KEYS,
+    MixedReplayBuffer,
+    make_buffer,
+    to_transitions,
+    transition_keys,
+)
 
-__all__ = ["TRANSITION_KEYS", "MixedReplayBuffer", "make_buffer", "to_transitions"]
+__all__ = [
+    "TRANSITION_KEYS",
+    "MixedReplayBuffer",
+    "make_buffer",
+    "to_transitions",
+    "transition_keys",
+]

@@ -13,16 +13,25 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 
-__all__ = ["TRANSITION_KEYS", "MixedReplayBuffer", "make_buffer", "to_transitions"]
+from tissuerl.frames import IMAGE, Frame, frame_named
 
-#: The transition schema every buffer holds (float32 pixels).
-TRANSITION_KEYS: tuple = (
-    "tissue_px",
-    "robot_px",
-    "action",
-    ("next", "tissue_px"),
-    ("next", "robot_px"),
-)
+__all__ = [
+    "TRANSITION_KEYS",
+    "MixedReplayBuffer",
+    "make_buffer",
+    "to_transitions",
+    "transition_keys",
+]
+
+
+def transition_keys(frame: Frame = IMAGE) -> tuple:
+    """The transition schema of a frame: positions, ``action`` and the next positions."""
+    t, r = frame.tissue_key, frame.robot_key
+    return (t, r, "action", ("next", t), ("next", r))
+
+
+#: The transition schema every image-frame buffer holds (float32 pixels).
+TRANSITION_KEYS: tuple = transition_keys(IMAGE)
 
 
 def make_buffer(
@@ -52,17 +61,19 @@ def make_buffer(
     return TensorDictReplayBuffer(storage=storage, generator=generator)
 
 
-def to_transitions(tensordict: TensorDictBase) -> TensorDictBase:
+def to_transitions(tensordict: TensorDictBase, frame: Frame = IMAGE) -> TensorDictBase:
     """The transition schema out of an env step's output, as float32, flattened to ``[N]``.
 
     Args:
         tensordict: the output of ``env.step`` (root observation, ``action``, ``next``), with
             any batch shape.
+        frame: the positions' frame, whose keys are kept.
     """
-    missing = [k for k in TRANSITION_KEYS if k not in tensordict.keys(include_nested=True)]
+    keys = transition_keys(frame)
+    missing = [k for k in keys if k not in tensordict.keys(include_nested=True)]
     if missing:
-        raise KeyError(f"a transition needs {list(TRANSITION_KEYS)}; missing {missing}")
-    out = tensordict.select(*TRANSITION_KEYS).to(torch.float32)
+        raise KeyError(f"a transition needs {list(keys)}; missing {missing}")
+    out = tensordict.select(*keys).to(torch.float32)
     return out.reshape(-1) if out.batch_dims != 1 else out
 
 
@@ -80,6 +91,7 @@ class MixedReplayBuffer:
         explore: the exploration buffer (the robot's own experience).
         demo_fraction: share of each minibatch drawn from ``demos``, or ``None``.
         seed: seed of the generator that splits minibatches between the buffers.
+        frame: the positions' frame (the transitions' keys).
 
     Examples:
         >>> from tissuerl.data import MixedReplayBuffer, make_buffer
@@ -95,12 +107,15 @@ class MixedReplayBuffer:
         *,
         demo_fraction: float | None = None,
         seed: int | None = None,
+        frame: Frame = IMAGE,
     ) -> None:
         if demo_fraction is not None and not 0.0 <= demo_fraction <= 1.0:
             raise ValueError(f"demo_fraction must be in [0, 1] or None, got {demo_fraction}")
         self.demos = demos if demos is not None else make_buffer(seed=seed)
         self.explore = explore if explore is not None else make_buffer(seed=seed)
         self.demo_fraction = demo_fraction
+        self.frame = frame
+        self.keys = transition_keys(frame)
         self.generator = torch.Generator()
         if seed is None:
             self.generator.seed()
@@ -112,11 +127,11 @@ class MixedReplayBuffer:
 
     def extend(self, transitions: TensorDictBase) -> None:
         """Adds the robot's own experience (to the exploration buffer)."""
-        self.explore.extend(to_transitions(transitions))
+        self.explore.extend(to_transitions(transitions, self.frame))
 
     def extend_demos(self, transitions: TensorDictBase) -> None:
         """Adds demonstration transitions."""
-        self.demos.extend(to_transitions(transitions))
+        self.demos.extend(to_transitions(transitions, self.frame))
 
     def _split(self, batch_size: int) -> int:
         """How many of ``batch_size`` come from the demonstrations."""
@@ -136,9 +151,9 @@ class MixedReplayBuffer:
         k = self._split(int(batch_size))
         parts = []
         if k > 0:
-            parts.append(self.demos.sample(k).select(*TRANSITION_KEYS))
+            parts.append(self.demos.sample(k).select(*self.keys))
         if batch_size - k > 0:
-            parts.append(self.explore.sample(batch_size - k).select(*TRANSITION_KEYS))
+            parts.append(self.explore.sample(batch_size - k).select(*self.keys))
         return torch.cat(parts, 0) if len(parts) > 1 else parts[0]
 
     def __getitem__(self, index) -> TensorDictBase:
@@ -147,7 +162,7 @@ class MixedReplayBuffer:
 
     def contents(self) -> TensorDictBase:
         """Every transition held, demonstrations first."""
-        parts = [b[: len(b)].select(*TRANSITION_KEYS) for b in (self.demos, self.explore) if len(b)]
+        parts = [b[: len(b)].select(*self.keys) for b in (self.demos, self.explore) if len(b)]
         if not parts:
             raise ValueError("both replay buffers are empty")
         return torch.cat(parts, 0) if len(parts) > 1 else parts[0]
@@ -175,7 +190,7 @@ class MixedReplayBuffer:
         for name, buffer in (("demos", self.demos), ("explore", self.explore)):
             if len(buffer):
                 buffer.dumps(path / name)
-        torch.save({"demo_fraction": self.demo_fraction}, path / "mix.pt")
+        torch.save({"demo_fraction": self.demo_fraction, "frame": self.frame.name}, path / "mix.pt")
         return path
 
     @classmethod
@@ -190,6 +205,7 @@ class MixedReplayBuffer:
             make_buffer(capacity, seed=seed),
             demo_fraction=meta["demo_fraction"],
             seed=seed,
+            frame=frame_named(meta.get("frame", "image")),
         )
         for name in ("demos", "explore"):
             if (path / name).exists():

@@ -23,6 +23,7 @@ from torchrl.envs import EnvBase
 
 from tissuerl.costs import is_success, total_error
 from tissuerl.envs.spec import TaskSpec, bound_and_clip
+from tissuerl.frames import Frame
 
 if TYPE_CHECKING:
     from tissuerl.vision import TrackerConfig
@@ -58,6 +59,11 @@ class TaskEnv(EnvBase):
     attribute ``target_draw``: ``"settled"`` (default targets are reachable) or
     ``"per_point"`` (each point's target from its own wrist placement, as the paper's, which
     two arms cannot always reach together).
+
+    The shapes above are the image frame's. A task in another frame (``spec.frame``, e.g.
+    :data:`~tissuerl.frames.CAMERA`) uses its keys (``tissue_mm``, ``robot_mm``,
+    ``target_mm``, ``error_mm2``, ``servo_residual_mm``), ``D = frame.dim`` coordinates where
+    the image has 2 (workspaces ``[n, A, 2, D]``), and the frame's unit where these say pixels.
 
     Args:
         spec: the task's counts, bounds, timing and thresholds (any config with those fields).
@@ -110,13 +116,18 @@ class TaskEnv(EnvBase):
         n = batch_size.numel()
         s = self.task_spec
         self._steps = np.zeros(n, dtype=np.int64)
-        self._targets = np.zeros((n, s.num_points, 2))
+        self._targets = np.zeros((n, s.num_points, s.frame.dim))
         self._clipped = np.zeros((n, s.num_arms), dtype=bool)
         self._residual = np.zeros((n, s.num_arms))
         self._floor = np.zeros(n)
         self._rng = np.random.default_rng(seed)
 
     # -- what backends share -------------------------------------------------------------
+    @property
+    def frame(self) -> Frame:
+        """Where positions and actions live (the spec's; image pixels by default)."""
+        return self.task_spec.frame
+
     @property
     def num_points(self) -> int:
         """Number of tissue points."""
@@ -206,7 +217,7 @@ class TaskEnv(EnvBase):
         if draw == "settled":
             wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
             return torch.as_tensor(self._settled_tissue(wrist, index), dtype=torch.float32)
-        target = np.empty((self.num_points, 2))
+        target = np.empty((self.num_points, self.frame.dim))
         for p in range(self.num_points):
             wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
             target[p] = self._settled_tissue(wrist, index)[p]
@@ -215,15 +226,17 @@ class TaskEnv(EnvBase):
     # -- specs -----------------------------------------------------------------------------
     def _make_specs(self) -> None:
         """Declare the contract's specs; call once at the end of a backend's ``__init__``."""
-        bs, s = self.batch_size, self.task_spec
-        p, a = s.num_points, s.num_arms
+        bs, s, f = self.batch_size, self.task_spec, self.frame
+        p, a, d = s.num_points, s.num_arms, f.dim
         obs = Composite(
-            tissue_px=Unbounded(shape=(*bs, p, 2), dtype=torch.float32),
-            robot_px=Unbounded(shape=(*bs, a, 2), dtype=torch.float32),
-            target_px=Unbounded(shape=(*bs, p, 2), dtype=torch.float32),
-            error_px2=Unbounded(shape=(*bs, 1), dtype=torch.float32),
-            clipped=Bounded(low=0, high=1, shape=(*bs, a), dtype=torch.bool),
-            servo_residual_px=Unbounded(shape=(*bs, a), dtype=torch.float32),
+            {
+                f.tissue_key: Unbounded(shape=(*bs, p, d), dtype=torch.float32),
+                f.robot_key: Unbounded(shape=(*bs, a, d), dtype=torch.float32),
+                f.target_key: Unbounded(shape=(*bs, p, d), dtype=torch.float32),
+                f.error_key: Unbounded(shape=(*bs, 1), dtype=torch.float32),
+                "clipped": Bounded(low=0, high=1, shape=(*bs, a), dtype=torch.bool),
+                f.residual_key: Unbounded(shape=(*bs, a), dtype=torch.float32),
+            },
             shape=bs,
         )
         if self.from_pixels:
@@ -235,7 +248,7 @@ class TaskEnv(EnvBase):
             obs.update(tracking_specs(self.tracker_config, bs))
         self.observation_spec = obs
         self.action_spec = Bounded(
-            low=-s.max_step_px, high=s.max_step_px, shape=(*bs, a, 2), dtype=torch.float32
+            low=-s.max_step_px, high=s.max_step_px, shape=(*bs, a, d), dtype=torch.float32
         )
         self.reward_spec = Unbounded(shape=(*bs, 1), dtype=torch.float32)
         flag = Categorical(2, shape=(*bs, 1), dtype=torch.bool)
@@ -254,8 +267,9 @@ class TaskEnv(EnvBase):
         if tensordict is not None:
             if "_reset" in tensordict.keys():  # noqa: SIM118 - a TensorDict
                 mask = tensordict.get("_reset").reshape(n, -1).any(-1).cpu().numpy()
-            if "target_px" in tensordict.keys():  # noqa: SIM118 - a TensorDict
-                given = tensordict.get("target_px").reshape(n, self.num_points, 2)
+            key = self.frame.target_key
+            if key in tensordict.keys():  # noqa: SIM118 - a TensorDict
+                given = tensordict.get(key).reshape(n, self.num_points, self.frame.dim)
                 given = given.detach().cpu().double().numpy()
         for i in np.flatnonzero(mask):
             self._start_episode(int(i), self._rng)
@@ -280,7 +294,7 @@ class TaskEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n = self.batch_size.numel()
-        action = tensordict.get("action").reshape(n, self.num_arms, 2)
+        action = tensordict.get("action").reshape(n, self.num_arms, self.frame.dim)
         action = action.detach().cpu().double().numpy()
         if not np.all(np.isfinite(action)):
             name = type(self).__name__
@@ -293,22 +307,23 @@ class TaskEnv(EnvBase):
         return obs if self._vision is None else self._vision(obs)
 
     def _observation(self, done: bool) -> TensorDictBase:
-        bs, s = self.batch_size, self.task_spec
-        p, a = s.num_points, s.num_arms
+        bs, s, f = self.batch_size, self.task_spec, self.frame
+        p, a, d = s.num_points, s.num_arms, f.dim
         seen = self._read()
         f32 = dict(dtype=torch.float32, device=self.device)
-        tissue = torch.as_tensor(np.asarray(seen.pop("tissue_px")), **f32).reshape(*bs, p, 2)
-        target = torch.as_tensor(self._targets, **f32).reshape(*bs, p, 2)
+        tissue = torch.as_tensor(np.asarray(seen.pop(f.tissue_key)), **f32).reshape(*bs, p, d)
+        robot = torch.as_tensor(np.asarray(seen.pop(f.robot_key)), **f32).reshape(*bs, a, d)
+        target = torch.as_tensor(self._targets, **f32).reshape(*bs, p, d)
         error = total_error(tissue, target).unsqueeze(-1)
         lost = np.asarray(seen.pop("lost", np.zeros(bs.numel(), bool)), dtype=bool)
         out = {
-            "tissue_px": tissue,
-            "robot_px": torch.as_tensor(np.asarray(seen.pop("robot_px")), **f32).reshape(*bs, a, 2),
-            "target_px": target,
-            "error_px2": error,
+            f.tissue_key: tissue,
+            f.robot_key: robot,
+            f.target_key: target,
+            f.error_key: error,
             # a copy: a bool array would share memory, and later steps reuse the buffer
             "clipped": torch.tensor(self._clipped, device=self.device).reshape(*bs, a),
-            "servo_residual_px": torch.as_tensor(self._residual, **f32).reshape(*bs, a),
+            f.residual_key: torch.as_tensor(self._residual, **f32).reshape(*bs, a),
         }
         pixels = seen.pop("pixels", None)
         if self.from_pixels:

@@ -22,9 +22,12 @@ __all__ = ["KinematicConfig", "KinematicEnv"]
 class KinematicConfig(TaskSpec):
     """The toy's geometry, beside the contract's counts, bounds and thresholds.
 
+    With ``frame=CAMERA`` (and 3-vectors for ``home_px`` and ``tissue_rest_px``, in mm) it
+    is a 3-D toy: the same blend in every coordinate.
+
     Args:
-        home_px: each wrist's start, pixels ``[A][2]``.
-        tissue_rest_px: tissue points with the wrists at home, pixels ``[P][2]``.
+        home_px: each wrist's start, pixels ``[A][D]`` (``D = frame.dim``).
+        tissue_rest_px: tissue points with the wrists at home, pixels ``[P][D]``.
         coupling: tissue-point displacement per wrist displacement ``[P][A]`` (a point moves
             by ``sum_a coupling[p][a] * (wrist_a - home_a)``).
         workspace_half_px: half side of each wrist's square around its home, pixels.
@@ -47,6 +50,12 @@ class KinematicConfig(TaskSpec):
             raise ValueError("KinematicConfig: home_px and tissue_rest_px must match the counts")
         if shape != (self.num_points, self.num_arms):
             raise ValueError(f"KinematicConfig.coupling must be [P][A], got shape {shape}")
+        dims = {len(x) for x in (*self.home_px, *self.tissue_rest_px)}
+        if dims != {self.frame.dim}:
+            raise ValueError(
+                f"KinematicConfig: home_px and tissue_rest_px need {self.frame.dim} coordinates "
+                f"each in the {self.frame.name} frame, got {sorted(dims)}"
+            )
 
 
 class KinematicEnv(TaskEnv):
@@ -71,6 +80,10 @@ class KinematicEnv(TaskEnv):
 
     def __init__(self, config: KinematicConfig | None = None, **kwargs) -> None:
         self.config = config if config is not None else KinematicConfig()
+        if self.config.frame.dim != 2 and (
+            kwargs.get("from_pixels") or kwargs.get("obs_source") == "vision"
+        ):
+            raise ValueError("KinematicEnv draws camera frames in the image frame only")
         super().__init__(self.config, **kwargs)
         cfg = self.config
         self._home = np.asarray(cfg.home_px, dtype=np.float64)
@@ -100,7 +113,7 @@ class KinematicEnv(TaskEnv):
 
     def _read(self) -> dict[str, np.ndarray]:
         tissue = np.stack([self._tissue(w) for w in self._wrists])
-        out = {"tissue_px": tissue, "robot_px": self._wrists.copy()}
+        out = {self.frame.tissue_key: tissue, self.frame.robot_key: self._wrists.copy()}
         if self.from_pixels:
             from tissuerl.vision.synthetic import render_scene
 
@@ -113,9 +126,9 @@ class KinematicEnv(TaskEnv):
         return self._tissue(np.asarray(wrist_px, dtype=np.float64))
 
     def true_jacobian(self) -> torch.Tensor:
-        """d tissue / d wrist, ``[P * 2, A * 2]``: the exact image Jacobian of this toy."""
-        p, a = self.num_points, self.num_arms
-        jac = np.zeros((p, 2, a, 2))
-        for axis in range(2):
+        """d tissue / d wrist, ``[P * D, A * D]``: the exact image Jacobian of this toy."""
+        p, a, d = self.num_points, self.num_arms, self.frame.dim
+        jac = np.zeros((p, d, a, d))
+        for axis in range(d):
             jac[:, axis, :, axis] = self._coupling
-        return torch.as_tensor(jac.reshape(p * 2, a * 2), dtype=torch.float32)
+        return torch.as_tensor(jac.reshape(p * d, a * d), dtype=torch.float32)

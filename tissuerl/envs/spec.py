@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from tissuerl.costs import SUCCESS_PX2
+from tissuerl.frames import IMAGE, Frame
 
 __all__ = ["TaskSpec", "bound_and_clip"]
 
@@ -30,6 +31,9 @@ class TaskSpec:
         max_steps: the episode is truncated after this many steps (the paper's 1,000).
         image_width: camera image width, pixels.
         image_height: camera image height, pixels.
+        frame: where positions and actions live (:data:`~tissuerl.frames.IMAGE`: pixels;
+            :data:`~tissuerl.frames.CAMERA`: millimetres in a stereo camera's frame, where
+            ``max_step_px`` is in mm and ``success_px2`` in mm²).
     """
 
     num_points: int = 4
@@ -40,6 +44,7 @@ class TaskSpec:
     max_steps: int = 1000
     image_width: int = 644
     image_height: int = 482
+    frame: Frame = IMAGE
 
     def __post_init__(self) -> None:
         for name in ("num_points", "num_arms", "max_steps", "image_width", "image_height"):
@@ -54,12 +59,14 @@ class TaskSpec:
         """The spec of any task configuration that has these attributes (e.g. ``TissueConfig``)."""
         if isinstance(config, cls):
             return config
-        names = [f.name for f in dataclasses.fields(cls)]
+        # ``frame`` is optional: configurations from before it are image-frame tasks
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "frame"]
         missing = [n for n in names if not hasattr(config, n)]
         if missing:
             raise TypeError(f"{type(config).__name__} is no task configuration: lacks {missing}")
         try:
-            return cls(**{n: getattr(config, n) for n in names})
+            fields = {n: getattr(config, n) for n in names}
+            return cls(**fields, frame=getattr(config, "frame", IMAGE))
         except ValueError as exc:  # name the user's class, not ours
             raise ValueError(str(exc).replace("TaskSpec.", f"{type(config).__name__}.")) from None
 
@@ -70,10 +77,11 @@ def bound_and_clip(
     """Desired wrist pixels for an action, after the action bound and the workspace square.
 
     Args:
-        wrist_px: current wrist pixels ``[..., A, 2]``.
-        action: commanded displacement, pixels ``[..., A, 2]``.
+        wrist_px: current wrist pixels ``[..., A, D]`` (``D`` = 2, or 3 in a camera frame).
+        action: commanded displacement, pixels ``[..., A, D]``.
         max_step_px: bound on each coordinate of the displacement, pixels.
-        workspace_px: per-arm squares ``[..., A, 2, 2]`` = ``[[u_min, v_min], [u_max, v_max]]``.
+        workspace_px: per-arm boxes ``[..., A, 2, D]`` = ``[lower corner, upper corner]``
+            (``[[u_min, v_min], [u_max, v_max]]`` in the image).
 
     Returns:
         ``(desired_px [..., A, 2], clipped [..., A])``: ``clipped`` is True for an arm whose

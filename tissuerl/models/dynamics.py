@@ -10,6 +10,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.modules import MLP
 
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.models.normalization import Normalizer
 
 __all__ = ["TissueDynamics", "FusedLayers", "ACTIVATIONS"]
@@ -24,6 +25,18 @@ ACTIVATIONS = {
 FusedLayers = tuple[list[torch.Tensor], list[torch.Tensor], str]
 
 
+def read_inputs(module: TensorDictModuleBase, tensordict: TensorDictBase) -> list[torch.Tensor]:
+    """The module's ``in_keys`` from ``tensordict``, or a ``KeyError`` that names the frame
+    (an image-frame model given a camera-frame observation, or the reverse)."""
+    missing = [k for k in module.in_keys if k not in tensordict.keys(include_nested=True)]
+    if missing:
+        raise KeyError(
+            f"{type(module).__name__} works in the {module.frame.name} frame and reads "
+            f"{module.in_keys}; the input lacks {missing}"
+        )
+    return [tensordict.get(key) for key in module.in_keys]
+
+
 class TissueDynamics(TensorDictModuleBase):
     """Tissue-point velocity from (tissue positions, robot positions, robot input).
 
@@ -36,7 +49,10 @@ class TissueDynamics(TensorDictModuleBase):
 
     As a TensorDict module it reads ``tissue_px``, ``robot_px``, ``action`` and writes the
     predicted next tissue positions to ``out_key`` (default ``("next", "tissue_px")``; use
-    ``"tissue_px"`` inside a torchrl ``ModelBasedEnvBase``, whose step reads the root).
+    ``"tissue_px"`` inside a torchrl ``ModelBasedEnvBase``, whose step reads the root). In
+    another ``frame`` (:data:`tissuerl.frames.CAMERA`) the positions have ``D = frame.dim``
+    coordinates in its unit, the keys are the frame's (``tissue_mm``, ...) and the sizes are
+    ``D P + 2 D A`` in, ``D P`` out.
 
     Args:
         num_points: number of tissue points P (from the task: ``env.num_points``).
@@ -46,7 +62,9 @@ class TissueDynamics(TensorDictModuleBase):
         init_std: standard deviation of the normal weight init; ``None`` is ``1/sqrt(fan_in)``.
         seed: seed for the weight init (a private generator; the global RNG is untouched).
         device: where parameters live.
-        out_key: where the predicted next tissue positions go.
+        out_key: where the predicted next tissue positions go (default: ``("next",
+            frame.tissue_key)``).
+        frame: the frame of the positions (default: image pixels).
 
     Examples:
         >>> import torch
@@ -72,7 +90,8 @@ class TissueDynamics(TensorDictModuleBase):
         init_std: float | None = None,
         seed: int | None = None,
         device: torch.device | str | None = None,
-        out_key: str | tuple[str, ...] = ("next", "tissue_px"),
+        out_key: str | tuple[str, ...] | None = None,
+        frame: Frame = IMAGE,
     ) -> None:
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -83,10 +102,12 @@ class TissueDynamics(TensorDictModuleBase):
         self.num_arms = int(num_arms)
         self.hidden_sizes = tuple(int(h) for h in hidden_sizes)
         self.activation = activation
-        self.in_keys = ["tissue_px", "robot_px", "action"]
-        self.out_keys = [out_key]
-        self.in_features = 2 * self.num_points + 4 * self.num_arms
-        self.out_features = 2 * self.num_points
+        self.frame = frame
+        self.in_keys = [frame.tissue_key, frame.robot_key, "action"]
+        self.out_keys = [("next", frame.tissue_key) if out_key is None else out_key]
+        d = frame.dim
+        self.in_features = d * self.num_points + 2 * d * self.num_arms
+        self.out_features = d * self.num_points
         self.net = MLP(
             in_features=self.in_features,
             out_features=self.out_features,
@@ -124,7 +145,7 @@ class TissueDynamics(TensorDictModuleBase):
     def features(
         self, tissue_px: torch.Tensor, robot_px: torch.Tensor, action: torch.Tensor
     ) -> torch.Tensor:
-        """The raw input vector ``[..., 2P + 4A]`` (pixels)."""
+        """The raw input vector ``[..., D P + 2 D A]`` (in the frame's unit)."""
         lead = tissue_px.shape[:-2]
         return torch.cat(
             [tissue_px.reshape(*lead, -1), robot_px.reshape(*lead, -1), action.reshape(*lead, -1)],
@@ -151,8 +172,8 @@ class TissueDynamics(TensorDictModuleBase):
         return out.reshape(*tissue_px.shape)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tissue = tensordict.get("tissue_px")
-        velocity = self.velocity(tissue, tensordict.get("robot_px"), tensordict.get("action"))
+        tissue, robot, action = read_inputs(self, tensordict)
+        velocity = self.velocity(tissue, robot, action)
         tensordict.set(self.out_keys[0], tissue + velocity)
         return tensordict
 

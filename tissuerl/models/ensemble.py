@@ -9,7 +9,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from tissuerl.models.dynamics import FusedLayers, TissueDynamics
+from tissuerl.frames import IMAGE, Frame
+from tissuerl.models.dynamics import FusedLayers, TissueDynamics, read_inputs
 
 __all__ = ["TissueDynamicsEnsemble"]
 
@@ -34,7 +35,9 @@ class TissueDynamicsEnsemble(TensorDictModuleBase):
         activation: ``"relu"`` or ``"tanh"``.
         seed: member k is initialised with ``seed + k`` (``None``: fresh entropy).
         device: where parameters live.
-        out_key: where the mean next tissue positions go.
+        out_key: where the mean next tissue positions go (default ``("next",
+            frame.tissue_key)``).
+        frame: the frame of the positions (default: image pixels).
 
     Examples:
         >>> import torch
@@ -56,7 +59,8 @@ class TissueDynamicsEnsemble(TensorDictModuleBase):
         activation: str = "relu",
         seed: int | None = None,
         device: torch.device | str | None = None,
-        out_key: str | tuple[str, ...] = ("next", "tissue_px"),
+        out_key: str | tuple[str, ...] | None = None,
+        frame: Frame = IMAGE,
     ) -> None:
         super().__init__()
         if num_models < 2:
@@ -69,11 +73,15 @@ class TissueDynamicsEnsemble(TensorDictModuleBase):
                 activation=activation,
                 seed=None if seed is None else seed + k,
                 device=device,
+                frame=frame,
             )
             for k in range(num_models)
         )
         self.num_points, self.num_arms = int(num_points), int(num_arms)
-        self.in_keys = ["tissue_px", "robot_px", "action"]
+        self.frame = frame
+        self.in_keys = [frame.tissue_key, frame.robot_key, "action"]
+        if out_key is None:
+            out_key = ("next", frame.tissue_key)
         key = (out_key,) if isinstance(out_key, str) else tuple(out_key)
         std_key = (*key[:-1], key[-1] + "_std")
         self.out_keys = [out_key, std_key if len(std_key) > 1 else std_key[0]]
@@ -99,10 +107,8 @@ class TissueDynamicsEnsemble(TensorDictModuleBase):
         return self.velocity_stats(tissue_px, robot_px, action)[0]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tissue = tensordict.get("tissue_px")
-        mean, std = self.velocity_stats(
-            tissue, tensordict.get("robot_px"), tensordict.get("action")
-        )
+        tissue, robot, action = read_inputs(self, tensordict)
+        mean, std = self.velocity_stats(tissue, robot, action)
         tensordict.set(self.out_keys[0], tissue + mean)
         tensordict.set(self.out_keys[1], std)
         return tensordict

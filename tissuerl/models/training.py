@@ -6,15 +6,18 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.models.dynamics import TissueDynamics
 from tissuerl.models.ensemble import TissueDynamicsEnsemble
 
 __all__ = ["DynamicsTrainer", "velocity_targets", "r2_score"]
 
 
-def velocity_targets(batch: TensorDictBase) -> torch.Tensor:
-    """Observed tissue-point velocity ``next tissue_px - tissue_px`` (pixels per period)."""
-    return batch.get(("next", "tissue_px")) - batch.get("tissue_px")
+def velocity_targets(batch: TensorDictBase, frame: Frame = IMAGE) -> torch.Tensor:
+    """Observed tissue-point velocity ``next tissue_px - tissue_px`` (the frame's unit per
+    period; the frame's keys)."""
+    key = frame.tissue_key
+    return batch.get(("next", key)) - batch.get(key)
 
 
 def r2_score(predicted: torch.Tensor, observed: torch.Tensor) -> torch.Tensor:
@@ -93,12 +96,13 @@ class DynamicsTrainer:
 
     def features(self, member: TissueDynamics, batch: TensorDictBase) -> torch.Tensor:
         """The member's raw input vector for a batch of transitions."""
-        robot = batch.get("robot_px")
+        frame = member.frame
+        robot = batch.get(frame.robot_key)
         if self.robot_input == "measured":
-            move = batch.get(("next", "robot_px")) - robot
+            move = batch.get(("next", frame.robot_key)) - robot
         else:
             move = batch.get("action")
-        return member.features(batch.get("tissue_px"), robot, move)
+        return member.features(batch.get(frame.tissue_key), robot, move)
 
     def fit_normalization(self, data: TensorDictBase | None = None) -> None:
         """Fits every member's normalisers on ``data`` (default: the whole buffer)."""
@@ -111,13 +115,14 @@ class DynamicsTrainer:
         for member in self.members:
             data = data.to(member.device)
             feats = self.features(member, data)
-            member.fit_normalization(feats, velocity_targets(data))
+            member.fit_normalization(feats, velocity_targets(data, member.frame))
 
     def loss(self, member: TissueDynamics, batch: TensorDictBase) -> torch.Tensor:
         """Mean squared error of one member on a batch, in normalised velocity units."""
         batch = batch.to(member.device)
         feats = self.features(member, batch)
-        target = member.output_norm(velocity_targets(batch).reshape(feats.shape[0], -1))
+        velocity = velocity_targets(batch, member.frame)
+        target = member.output_norm(velocity.reshape(feats.shape[0], -1))
         return (member.forward_normalized(feats) - target).pow(2).mean()
 
     def step(self) -> float:

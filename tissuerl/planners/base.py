@@ -6,6 +6,8 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from tissuerl.frames import IMAGE, Frame
+
 __all__ = ["Planner"]
 
 
@@ -16,7 +18,10 @@ class Planner(TensorDictModuleBase):
     ``target_px`` ``[..., P, 2]`` and writes ``action`` ``[..., A, 2]`` (wrist displacement in
     pixels for one control period), so ``env.rollout(n, policy=planner)`` works on
     :class:`~tissuerl.envs.TissueEnv` and on any env with these keys. Any leading batch shape
-    works, including none (an env with ``batch_size=()``).
+    works, including none (an env with ``batch_size=()``). A planner in another ``frame``
+    (:data:`tissuerl.frames.CAMERA`) reads that frame's keys (``tissue_mm`` ``[..., P, 3]``
+    and so on) and writes a displacement in its unit; ``plan``'s arguments keep their
+    ``_px`` names.
 
     Subclasses implement one method, :meth:`plan`, over a single leading batch dimension ``B``,
     and may record what they decided with :meth:`_record` (kept as ``last_plan``,
@@ -33,6 +38,7 @@ class Planner(TensorDictModuleBase):
     Args:
         device: where the planner computes (observations are moved there and the action is
             returned on the observation's device).
+        frame: the frame of the positions it reads (default: image pixels).
 
     Examples:
         >>> import torch
@@ -46,9 +52,10 @@ class Planner(TensorDictModuleBase):
         torch.Size([2, 2])
     """
 
-    def __init__(self, *, device: torch.device | str | None = None) -> None:
+    def __init__(self, *, device: torch.device | str | None = None, frame: Frame = IMAGE) -> None:
         super().__init__()
-        self.in_keys = ["tissue_px", "robot_px", "target_px"]
+        self.frame = frame
+        self.in_keys = [frame.tissue_key, frame.robot_key, frame.target_key]
         self.out_keys = ["action"]
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self._batch_shape: torch.Size | None = None
@@ -93,9 +100,7 @@ class Planner(TensorDictModuleBase):
         return x.reshape(tuple(self._batch_shape) + tuple(x.shape[1:]))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        tissue = tensordict.get("tissue_px")
-        robot = tensordict.get("robot_px")
-        target = tensordict.get("target_px")
+        tissue, robot, target = (tensordict.get(key) for key in self.in_keys)
         batch_shape = tissue.shape[:-2]
         flat = [
             x.reshape(-1, *x.shape[-2:]).to(self.device, torch.float32)

@@ -6,7 +6,8 @@ import torch
 from torch import nn
 
 from tissuerl.costs import total_error
-from tissuerl.planners.moves import MOVES, NUM_MOVES
+from tissuerl.frames import IMAGE, Frame
+from tissuerl.planners.moves import MOVES
 from tissuerl.planners.rollout import CostFn, StateCost
 from tissuerl.planners.schedule import StepSchedule
 from tissuerl.planners.shooting import ShootingPlanner
@@ -87,6 +88,7 @@ class CEM(ShootingPlanner):
         risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
         state_cost: a cost on predicted states added to ``cost_fn`` after every step
             (``(tissue_px, robot_px) -> cost``, e.g. :class:`~tissuerl.planners.OcclusionCost`).
+        frame: the positions' frame and its moves (``None``: the model's, else the image's).
 
     Examples:
         >>> import torch
@@ -118,6 +120,7 @@ class CEM(ShootingPlanner):
         propagation: str = "mean",
         risk: float = 0.0,
         state_cost: StateCost | None = None,
+        frame: Frame | None = None,
     ) -> None:
         self.min_prob = float(min_prob)
         self.keep_elites = bool(keep_elites)
@@ -138,6 +141,7 @@ class CEM(ShootingPlanner):
             propagation=propagation,
             risk=risk,
             state_cost=state_cost,
+            frame=frame,
         )
         self.probs: torch.Tensor | None = None
         self.last_moves: torch.Tensor | None = None
@@ -148,8 +152,9 @@ class CEM(ShootingPlanner):
         self._prev_moves = None
 
     def _initial_probs(self, batch: int, num_arms: int) -> torch.Tensor:
-        shape = (batch, self.horizon, num_arms, NUM_MOVES)
-        uniform = torch.full(shape, 1.0 / NUM_MOVES, device=self.device)
+        m = self.frame.num_moves
+        shape = (batch, self.horizon, num_arms, m)
+        uniform = torch.full(shape, 1.0 / m, device=self.device)
         if not self.warm_start or self.probs is None or self.probs.shape != shape:
             return uniform
         shifted = torch.cat([self.probs[:, 1:], uniform[:, :1]], dim=1)
@@ -171,7 +176,8 @@ class CEM(ShootingPlanner):
             batch, num_arms = robot_px.shape[0], robot_px.shape[-2]
             step = self.step_sizes(tissue_px, target_px)
             probs = self._initial_probs(batch, num_arms)
-            unit = MOVES.to(self.device)
+            unit = (MOVES if self.frame is IMAGE else self.frame.move_table()).to(self.device)
+            dim = self.frame.dim
             best = None
             elite_moves = None
             for it in range(self.iterations):
@@ -188,8 +194,8 @@ class CEM(ShootingPlanner):
                         [self._prev_moves[:, 1:], torch.zeros_like(self._prev_moves[:, :1])], 1
                     )
                     moves[..., 0] = prev.permute(1, 2, 0)
-                disp = unit[moves] * step.view(1, 1, batch, 1, 1)  # [H, A, B, N, 2]
-                disp = disp.permute(1, 4, 0, 2, 3).reshape(2 * num_arms, self.horizon, batch, -1)
+                disp = unit[moves] * step.view(1, 1, batch, 1, 1)  # [H, A, B, N, D]
+                disp = disp.permute(1, 4, 0, 2, 3).reshape(dim * num_arms, self.horizon, batch, -1)
                 costs = self.rollout.prefix_costs(
                     tissue_px, robot_px, target_px, disp, max_step_px=float(step.max())
                 )
@@ -202,8 +208,8 @@ class CEM(ShootingPlanner):
                 elite_moves = moves.gather(
                     3, elite.reshape(1, 1, batch, -1).expand(self.horizon, num_arms, batch, -1)
                 )
-                one_hot = torch.nn.functional.one_hot(elite_moves, NUM_MOVES)
-                freq = one_hot.float().mean(3)  # [H, A, B, 5]
+                one_hot = torch.nn.functional.one_hot(elite_moves, self.frame.num_moves)
+                freq = one_hot.float().mean(3)  # [H, A, B, M]
                 freq = freq.permute(2, 0, 1, 3)
                 probs = self.smoothing * probs + (1.0 - self.smoothing) * freq
                 probs = probs.clamp_min(self.min_prob)
@@ -245,6 +251,7 @@ class GaussianCEM(ShootingPlanner):
         risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
         state_cost: a cost on predicted states added to ``cost_fn`` after every step
             (``(tissue_px, robot_px) -> cost``, e.g. :class:`~tissuerl.planners.OcclusionCost`).
+        frame: the positions' frame and its moves (``None``: the model's, else the image's).
 
     Examples:
         >>> import torch
@@ -275,6 +282,7 @@ class GaussianCEM(ShootingPlanner):
         propagation: str = "mean",
         risk: float = 0.0,
         state_cost: StateCost | None = None,
+        frame: Frame | None = None,
     ) -> None:
         if max_step_px <= 0:
             raise ValueError(f"max_step_px must be positive, got {max_step_px}")
@@ -303,6 +311,7 @@ class GaussianCEM(ShootingPlanner):
             propagation=propagation,
             risk=risk,
             state_cost=state_cost,
+            frame=frame,
         )
         self.mean: torch.Tensor | None = None
         self.std: torch.Tensor | None = None
@@ -317,7 +326,7 @@ class GaussianCEM(ShootingPlanner):
     ) -> torch.Tensor:
         with torch.inference_mode():
             batch, num_arms = robot_px.shape[0], robot_px.shape[-2]
-            rows, horizon, n = 2 * num_arms, self.horizon, self.num_candidates
+            rows, horizon, n = self.frame.dim * num_arms, self.horizon, self.num_candidates
             shape = (rows, horizon, batch, 1)
             mean = torch.zeros(shape, device=self.device)
             prev = None
@@ -355,6 +364,6 @@ class GaussianCEM(ShootingPlanner):
             self.std = std
             # Keep the best plan (not the elite mean) as the warm start's centre.
             self.mean = flat_plan.permute(2, 1, 0).unsqueeze(-1).contiguous()
-            plan = flat_plan.reshape(batch, horizon, num_arms, 2)
+            plan = flat_plan.reshape(batch, horizon, num_arms, self.frame.dim)
             self._record(plan=plan, horizon=h + 1, cost=cost)
             return plan[:, 0].clone()

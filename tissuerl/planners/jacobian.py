@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.planners.base import Planner
 
 __all__ = ["JacobianServo"]
@@ -34,6 +35,7 @@ class JacobianServo(Planner):
         min_motion_px: wrist motions shorter than this (clipped at a wall) do not update ``J``.
         workspace_px: ``[A, 2, 2]`` wrist bounds, or ``None``.
         device: where it computes.
+        frame: the positions' frame (a camera frame's ``J`` is ``[3P, 3A]``, in mm).
 
     Examples:
         >>> import torch
@@ -55,8 +57,9 @@ class JacobianServo(Planner):
         min_motion_px: float = 0.05,
         workspace_px: torch.Tensor | None = None,
         device: torch.device | str | None = None,
+        frame: Frame = IMAGE,
     ) -> None:
-        super().__init__(device=device)
+        super().__init__(device=device, frame=frame)
         if probe_px <= 0 or max_step_px <= 0 or not 0 < broyden_rate <= 1:
             raise ValueError("need probe_px > 0, max_step_px > 0 and 0 < broyden_rate <= 1")
         self.probe_px = float(probe_px)
@@ -84,7 +87,7 @@ class JacobianServo(Planner):
 
     def _probe(self, k: int, batch: int, num_arms: int) -> torch.Tensor:
         """Probe ``k``: coordinate ``k // 2`` moves ``+probe_px`` (even k) or back (odd k)."""
-        move = torch.zeros(batch, 2 * num_arms, device=self.device)
+        move = torch.zeros(batch, self.frame.dim * num_arms, device=self.device)
         move[:, k // 2] = self.probe_px if k % 2 == 0 else -self.probe_px
         return move
 
@@ -133,7 +136,7 @@ class JacobianServo(Planner):
                     self._pairs.append((ds, dr))
                 else:
                     self._broyden(ds, dr)
-            num_probes = 4 * num_arms
+            num_probes = 2 * self.frame.dim * num_arms
             if self.jacobian is None and self._probe_step >= num_probes:
                 self.jacobian = self._fit_initial()
                 self._pairs = []
@@ -142,7 +145,7 @@ class JacobianServo(Planner):
                 self._probe_step += 1
             else:
                 command = self._control(target_px.reshape(batch, -1) - s)
-            command = command.reshape(batch, num_arms, 2)
+            command = command.reshape(batch, num_arms, self.frame.dim)
             norm = command.norm(dim=-1, keepdim=True)
             command = command * (self.max_step_px / norm.clamp_min(self.max_step_px))
             if self.workspace_px is not None:

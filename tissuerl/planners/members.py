@@ -113,7 +113,7 @@ class MemberRollout:
         the next call overwrites.)
         """
         _, horizon, batch, n = displacement.shape
-        s, k = 2 * tissue_px.shape[-2], len(self.members)
+        s, k = tissue_px.shape[-2] * tissue_px.shape[-1], len(self.members)
         device = displacement.device
         mean = self._buffer("mean", (horizon, batch, n), device)
         spread = self.risk != 0.0

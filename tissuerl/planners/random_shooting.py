@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from tissuerl.costs import total_error
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.planners.moves import MOVES
 from tissuerl.planners.rollout import CostFn, StateCost, best_prefix
 from tissuerl.planners.schedule import StepSchedule
@@ -15,7 +16,8 @@ from tissuerl.planners.shooting import ShootingPlanner
 
 __all__ = ["RandomShooting"]
 
-#: Moves per 31-bit random draw (see ``RandomShooting._sample_moves``).
+#: Moves per 31-bit random draw (see ``RandomShooting._sample_moves``): base-5 or base-7
+#: digits, whose last one deviates from uniform by < 7**6 / 2**31 (< 6e-5).
 _DIGITS = 6
 #: The sampler's move ``c + 2`` -> index in :data:`~tissuerl.planners.moves.MOVES`
 #: (left, up, stop, down, right).
@@ -49,6 +51,7 @@ class RandomShooting(ShootingPlanner):
         risk: with ``"members"``, weight of the members' disagreement (px²) in the cost.
         state_cost: a cost on predicted states added to ``cost_fn`` after every step
             (``(tissue_px, robot_px) -> cost``, e.g. :class:`~tissuerl.planners.OcclusionCost`).
+        frame: the positions' frame and its moves (``None``: the model's, else the image's).
 
     Examples:
         >>> import torch
@@ -75,6 +78,7 @@ class RandomShooting(ShootingPlanner):
         propagation: str = "mean",
         risk: float = 0.0,
         state_cost: StateCost | None = None,
+        frame: Frame | None = None,
     ) -> None:
         if num_candidates < 1:
             raise ValueError(f"num_candidates must be >= 1, got {num_candidates}")
@@ -90,6 +94,7 @@ class RandomShooting(ShootingPlanner):
             propagation=propagation,
             risk=risk,
             state_cost=state_cost,
+            frame=frame,
         )
         self.last_moves: torch.Tensor | None = None
         self._digits: tuple[torch.Tensor, torch.Tensor] | None = None
@@ -104,7 +109,8 @@ class RandomShooting(ShootingPlanner):
         return buf
 
     def _sample_moves(self, shape: tuple[int, ...]) -> torch.Tensor:
-        """Uniform moves as ``c = -2..2`` (float32 ``shape``, in the sampler's ``_ORDER``)."""
+        """Uniform moves as ``c = -k..k`` for ``2k + 1`` moves (float32 ``shape``): in the
+        image frame in the sampler's ``_ORDER``, in another frame move ``c + k``."""
         count = math.prod(shape)
         words = -(-count // _DIGITS)
         # Random bits are the cost here (~6 ns per 32-bit draw), so each 31-bit draw gives
@@ -119,23 +125,31 @@ class RandomShooting(ShootingPlanner):
         torch.mul(scale, wide, out=floors).add_(offset).floor_()  # (addcmul: ~2x slower)
         small = self._kept("floors32", (_DIGITS + 1, words)).copy_(floors)  # |F| < 2**24: exact
         moves = self._kept("moves", (_DIGITS, words))
-        torch.add(small[1:], small[:-1], alpha=-5.0, out=moves)
+        torch.add(small[1:], small[:-1], alpha=-float(self.frame.num_moves), out=moves)
         return moves.view(-1)[:count].view(shape)
 
     def _tables(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``_ORDER`` and :data:`MOVES` on the device."""
+        """The sampler's move ``c + k`` -> move index, and the moves' table, on the device."""
         if self._on_device is None or self._on_device[0].device != self.device:
-            self._on_device = (_ORDER.to(self.device), MOVES.to(self.device))
+            if self.frame is IMAGE:
+                order, table = _ORDER, MOVES
+            else:
+                order, table = torch.arange(self.frame.num_moves), self.frame.move_table()
+            self._on_device = (order.to(self.device), table.to(self.device))
         return self._on_device
 
     def _digit_constants(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """``5**k / 2**31`` and the offsets ``o_k``, each ``[_DIGITS + 1, 1]`` float64."""
+        """``M**k / 2**31`` and the offsets ``o_k`` for ``M`` moves, each ``[_DIGITS + 1, 1]``
+        float64."""
         if self._digits is None or self._digits[0].device != self.device:
+            base, half = self.frame.num_moves, self.frame.num_moves // 2
+            if base % 2 == 0:
+                raise ValueError(f"RandomShooting needs an odd number of moves, got {base}")
             k = torch.arange(_DIGITS + 1, dtype=torch.float64)
             offset = torch.zeros(_DIGITS + 1, dtype=torch.float64)
             for i in range(1, _DIGITS + 1):
-                offset[i] = 5 * offset[i - 1] - 2
-            scale = 5.0**k * 2.0**-31
+                offset[i] = base * offset[i - 1] - half
+            scale = float(base) ** k * 2.0**-31
             self._digits = (scale[:, None].to(self.device), offset[:, None].to(self.device))
         return self._digits
 
@@ -147,25 +161,29 @@ class RandomShooting(ShootingPlanner):
             horizon, n = self.horizon, self.num_candidates
             step = self.step_sizes(tissue_px, target_px)
             moves = self._sample_moves((num_arms, horizon, batch, n))
-            # Unit displacements straight from c (a table lookup costs more than all of this):
-            # du = trunc(c / 2), dv = c - 2 du give left, up, stop, down, right for c = -2..2;
-            # the rollout scales them by the step.
-            disp = self._kept("disp", (num_arms, 2, horizon, batch, n))
-            torch.mul(moves, 0.5, out=disp[:, 0]).trunc_()
-            torch.add(moves, disp[:, 0], alpha=-2.0, out=disp[:, 1])
+            order, unit = self._tables()
+            dim, half = self.frame.dim, self.frame.num_moves // 2
+            disp = self._kept("disp", (num_arms, dim, horizon, batch, n))
+            if self.frame is IMAGE:
+                # Unit displacements straight from c (a table lookup costs more than all of
+                # this): du = trunc(c / 2), dv = c - 2 du give left, up, stop, down, right for
+                # c = -2..2; the rollout scales them by the step.
+                torch.mul(moves, 0.5, out=disp[:, 0]).trunc_()
+                torch.add(moves, disp[:, 0], alpha=-2.0, out=disp[:, 1])
+            else:
+                disp.copy_(unit[order[(moves + half).long()]].permute(0, 4, 1, 2, 3))
             costs = self.rollout.prefix_costs(
                 tissue_px,
                 robot_px,
                 target_px,
-                disp.view(2 * num_arms, horizon, batch, n),
+                disp.view(dim * num_arms, horizon, batch, n),
                 max_step_px=float(step.max()),
                 step_px=step,
             )
             h_index, cand, cost = best_prefix(costs)
             envs = torch.arange(batch, device=self.device)
-            best = moves[:, :, envs, cand].permute(2, 1, 0)  # [B, H, A], c = -2..2
-            order, unit = self._tables()
-            chosen = order[(best + 2.0).long()]  # move indices in MOVES' order
+            best = moves[:, :, envs, cand].permute(2, 1, 0)  # [B, H, A], c = -k..k
+            chosen = order[(best + half).long()]  # move indices in the frame's order
             plan = unit[chosen] * step.view(batch, 1, 1, 1)
             self._record(plan=plan, horizon=h_index + 1, cost=cost)
             self.last_moves = self._unflatten(chosen)

@@ -18,6 +18,7 @@ from collections.abc import Callable
 
 import torch
 
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.planners.base import Planner
 from tissuerl.planners.cem import CEM
 from tissuerl.planners.jacobian import JacobianServo
@@ -58,6 +59,8 @@ class PlannerSettings:
         state_cost: a cost on predicted states added to the task cost, for the planners
             over a model (``(tissue_px, robot_px) -> px²``, e.g. an
             :class:`~tissuerl.planners.OcclusionCost`); ``None``: none.
+        frame: the positions' frame (``env.frame``); ``None``: the model's, and the image
+            frame for a model-free planner. Steps and bounds are in its unit.
     """
 
     num_candidates: int = 10_000
@@ -67,6 +70,7 @@ class PlannerSettings:
     seed: int | None = None
     risk: float = 0.0
     state_cost: StateCost | None = None
+    frame: Frame | None = None
 
     def __post_init__(self) -> None:
         if self.num_candidates < 1 or self.horizon < 1:
@@ -191,6 +195,7 @@ def _random(model, workspace_px, s: PlannerSettings, propagation: str = "mean") 
         propagation=propagation,
         risk=s.risk,
         state_cost=s.state_cost,
+        frame=s.frame,
     )
 
 
@@ -206,6 +211,7 @@ def _cem(model, workspace_px, s: PlannerSettings, propagation: str = "mean") -> 
         propagation=propagation,
         risk=s.risk,
         state_cost=s.state_cost,
+        frame=s.frame,
     )
 
 
@@ -213,7 +219,11 @@ def _jacobian(model, workspace_px, s: PlannerSettings) -> Planner:
     # The model-free baseline: its step limit is the schedule's largest step.
     schedule = s.step_px if s.step_px is not None else StepSchedule()
     biggest = max(schedule.steps_px) if isinstance(schedule, StepSchedule) else schedule
-    return JacobianServo(max_step_px=min(float(biggest), s.max_step_px), workspace_px=workspace_px)
+    return JacobianServo(
+        max_step_px=min(float(biggest), s.max_step_px),
+        workspace_px=workspace_px,
+        frame=s.frame or IMAGE,
+    )
 
 
 register_planner("random", _random, description="the paper's random shooting with best prefix")

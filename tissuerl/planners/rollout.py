@@ -1,9 +1,11 @@
 """Batched prediction of candidate plans: the inner loop that every shooting planner shares.
 
-Candidates are passed as commanded wrist displacements laid out ``[2A, H, B, N]``
-(coordinate rows ``a*2 + c``, then step, env, candidate). Keeping candidates on the last axis
-makes every product a wide ``[features, candidates]`` matrix product, which is what the CPU does
-fast; see :class:`CandidateRollout` for the rest of the reasoning.
+Candidates are passed as commanded wrist displacements laid out ``[D A, H, B, N]``
+(coordinate rows ``a*D + c``, then step, env, candidate; ``D`` coordinates per position, 2 in
+the image frame and 3 in a camera frame, read from the positions' last axis). Keeping
+candidates on the last axis makes every product a wide ``[features, candidates]`` matrix
+product, which is what the CPU does fast; see :class:`CandidateRollout` for the rest of the
+reasoning.
 """
 
 from __future__ import annotations
@@ -39,18 +41,22 @@ StepHook = Callable[[int, torch.Tensor], None]
 
 
 def workspace_bounds(
-    workspace_px: torch.Tensor | None, batch: int, num_arms: int, device: torch.device
+    workspace_px: torch.Tensor | None,
+    batch: int,
+    num_arms: int,
+    device: torch.device,
+    dim: int = 2,
 ) -> tuple[torch.Tensor, torch.Tensor] | None:
-    """Per-env lower/upper wrist bounds ``[B, A, 2]`` from ``[A, 2, 2]`` or ``[B, A, 2, 2]``."""
+    """Per-env lower/upper wrist bounds ``[B, A, D]`` from ``[A, 2, D]`` or ``[B, A, 2, D]``."""
     if workspace_px is None:
         return None
     ws = torch.as_tensor(workspace_px, dtype=torch.float32, device=device)
-    if ws.shape[-3:] != (num_arms, 2, 2):
+    if ws.shape[-3:] != (num_arms, 2, dim):
         raise ValueError(
-            f"workspace_px must be [A, 2, 2] (per arm [[u_min, v_min], [u_max, v_max]]) with "
+            f"workspace_px must be [A, 2, {dim}] (per arm [lower corner, upper corner]) with "
             f"A={num_arms}, got shape {tuple(ws.shape)}"
         )
-    ws = ws.expand(batch, num_arms, 2, 2)
+    ws = ws.expand(batch, num_arms, 2, dim)
     return ws[..., 0, :], ws[..., 1, :]
 
 
@@ -183,7 +189,8 @@ class CandidateRollout:
         self, tissue, robot, target, disp, bounds, max_step_px, step, on_step
     ) -> torch.Tensor:
         r, horizon, batch, n = disp.shape
-        s = tissue.shape[-2] * 2
+        dim = tissue.shape[-1]  # coordinates per position
+        s = tissue.shape[-2] * dim
         w_now, w_t, w_next, b1, rest, act_ = self._fused_weights(r)
         width = w_t.shape[0]
         hidden = ([width] + [w.shape[0] for w in rest[:-1]]) if rest else []
@@ -219,7 +226,7 @@ class CandidateRollout:
             step_b = float(step) if batch == 1 else step.view(1, batch, 1)
         fast_cost = self.cost_fn is total_error
         if not fast_cost:
-            target_b = target.reshape(batch, 1, s // 2, 2)
+            target_b = target.reshape(batch, 1, s // dim, dim)
             goal_b = goal[:, :, None]
         cost = bufs["cost"]
         running = 0.0  # the state cost summed over the prefix
@@ -249,14 +256,14 @@ class CandidateRollout:
             if fast_cost:  # total_error: the sum of squares, as a product with ones
                 torch.mul(error, error, out=sq)
                 torch.mm(ones, sq, out=cost_h)
-            else:  # absolute positions as [B, N, P, 2], so any cost function applies
+            else:  # absolute positions as [B, N, P, D], so any cost function applies
                 torch.add(error.view(s, batch, n), goal_b, out=sq.view(s, batch, n))
-                pts = sq.view(s // 2, 2, batch, n).permute(2, 3, 0, 1)
+                pts = sq.view(s // dim, dim, batch, n).permute(2, 3, 0, 1)
                 cost[h].copy_(self.cost_fn(pts, target_b))
-            if self.state_cost is not None:  # absolute positions: [B, N, P, 2], [B, N, A, 2]
+            if self.state_cost is not None:  # absolute positions: [B, N, P, D], [B, N, A, D]
                 torch.add(error.view(s, batch, n), goal[:, :, None], out=sq.view(s, batch, n))
-                pts = sq.view(s // 2, 2, batch, n).permute(2, 3, 0, 1)
-                wrists = nxt.view(r // 2, 2, batch, n).permute(2, 3, 0, 1)
+                pts = sq.view(s // dim, dim, batch, n).permute(2, 3, 0, 1)
+                wrists = nxt.view(r // dim, dim, batch, n).permute(2, 3, 0, 1)
                 running = running + self.state_cost(pts, wrists)
                 cost[h].add_(running)
         return cost
@@ -264,27 +271,28 @@ class CandidateRollout:
     # -- generic path ----------------------------------------------------------------------
     def _generic(self, tissue, robot, target, disp, bounds, on_step) -> torch.Tensor:
         r, horizon, batch, n = disp.shape
-        a, p = r // 2, tissue.shape[-2]
-        tis = tissue[:, None].expand(batch, n, p, 2).reshape(batch * n, p, 2)
-        rob = robot[:, None].expand(batch, n, a, 2).reshape(batch * n, a, 2)
+        d = tissue.shape[-1]
+        a, p = r // d, tissue.shape[-2]
+        tis = tissue[:, None].expand(batch, n, p, d).reshape(batch * n, p, d)
+        rob = robot[:, None].expand(batch, n, a, d).reshape(batch * n, a, d)
         if bounds is not None:
-            lo = bounds[0][:, None].expand(batch, n, a, 2).reshape(batch * n, a, 2)
-            hi = bounds[1][:, None].expand(batch, n, a, 2).reshape(batch * n, a, 2)
+            lo = bounds[0][:, None].expand(batch, n, a, d).reshape(batch * n, a, d)
+            hi = bounds[1][:, None].expand(batch, n, a, d).reshape(batch * n, a, d)
         costs, running = [], 0.0  # running: the state cost summed over the prefix
         for h in range(horizon):
-            d = disp[:, h].permute(1, 2, 0).reshape(batch * n, a, 2)
-            new_rob = rob + d
+            move = disp[:, h].permute(1, 2, 0).reshape(batch * n, a, d)
+            new_rob = rob + move
             if bounds is not None:
                 new_rob = torch.maximum(torch.minimum(new_rob, hi), lo)
             tis = tis + self.model.velocity(tis, rob, new_rob - rob)
             rob = new_rob
             if on_step is not None:
-                error = tis.view(batch, n, p, 2) - target[:, None]
-                on_step(h, error.reshape(batch * n, 2 * p).T)
-            cost = self.cost_fn(tis.view(batch, n, p, 2), target[:, None])
+                error = tis.view(batch, n, p, d) - target[:, None]
+                on_step(h, error.reshape(batch * n, d * p).T)
+            cost = self.cost_fn(tis.view(batch, n, p, d), target[:, None])
             if self.state_cost is not None:  # summed over the prefix's states
                 running = running + self.state_cost(
-                    tis.view(batch, n, p, 2), rob.view(batch, n, a, 2)
+                    tis.view(batch, n, p, d), rob.view(batch, n, a, d)
                 )
                 cost = cost + running
             costs.append(cost)
@@ -319,13 +327,13 @@ class CandidateRollout:
             ``cost[h, b, n]`` after applying steps ``0..h`` of candidate ``n`` in env ``b``,
             ``[H, B, N]``. (The fast path returns a buffer that the next call overwrites.)
         """
-        batch, a = robot_px.shape[0], robot_px.shape[-2]
-        if displacement.shape[0] != 2 * a or displacement.shape[2] != batch:
+        batch, a, d = robot_px.shape
+        if displacement.shape[0] != d * a or displacement.shape[2] != batch:
             raise ValueError(
-                f"displacement must be [2A, H, B, N] = [{2 * a}, H, {batch}, N], "
+                f"displacement must be [D A, H, B, N] = [{d * a}, H, {batch}, N], "
                 f"got {tuple(displacement.shape)}"
             )
-        bounds = self._workspace_bounds(batch, a, displacement.device)
+        bounds = self._workspace_bounds(batch, a, displacement.device, d)
         with torch.inference_mode():
             if hasattr(self.model, "fused_layers"):
                 return self._fused(
@@ -342,11 +350,11 @@ class CandidateRollout:
                 displacement = displacement * step_px.view(1, 1, batch, 1)
             return self._generic(tissue_px, robot_px, target_px, displacement, bounds, on_step)
 
-    def _workspace_bounds(self, batch: int, num_arms: int, device) -> tuple | None:
+    def _workspace_bounds(self, batch: int, num_arms: int, device, dim: int = 2) -> tuple | None:
         source, key, bounds = self._bounds
-        if source is not self.workspace_px or key != (batch, num_arms, device):
-            bounds = workspace_bounds(self.workspace_px, batch, num_arms, device)
-            self._bounds = (self.workspace_px, (batch, num_arms, device), bounds)
+        if source is not self.workspace_px or key != (batch, num_arms, device, dim):
+            bounds = workspace_bounds(self.workspace_px, batch, num_arms, device, dim)
+            self._bounds = (self.workspace_px, (batch, num_arms, device, dim), bounds)
         return bounds
 
 

@@ -6,6 +6,7 @@ import torch
 from torch import nn
 
 from tissuerl.costs import total_error
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.planners.base import Planner
 from tissuerl.planners.members import MemberRollout, members_of
 from tissuerl.planners.rollout import CandidateRollout, CostFn, StateCost
@@ -32,7 +33,8 @@ class ShootingPlanner(Planner):
     """Base of the sampling planners: world model, candidate rollout, generator, step size.
 
     Subclasses (:class:`RandomShooting`, :class:`CEM`, :class:`GaussianCEM`) implement
-    ``plan`` by sampling candidate displacements ``[2A, H, B, N]`` and scoring them with
+    ``plan`` by sampling candidate displacements ``[D A, H, B, N]`` (``D`` coordinates per
+    position: 2 in the image frame) and scoring them with
     ``self.rollout.prefix_costs``; this class keeps the device, the seed and the workspace in
     one place, and rebuilds its buffers and generator when moved with ``.to(device)``.
 
@@ -49,6 +51,7 @@ class ShootingPlanner(Planner):
             (> 0 averse, < 0 seeking; :mod:`tissuerl.planners.members`).
         state_cost: a cost on predicted states added to the task cost after every step, or
             ``None`` (:data:`~tissuerl.planners.rollout.StateCost`).
+        frame: the positions' frame (``None``: the model's ``frame``, else image pixels).
 
     Raises:
         ValueError: an unknown propagation, ``"members"`` without an ensemble, or a risk
@@ -68,8 +71,9 @@ class ShootingPlanner(Planner):
         propagation: str = "mean",
         risk: float = 0.0,
         state_cost: StateCost | None = None,
+        frame: Frame | None = None,
     ) -> None:
-        super().__init__(device=device)
+        super().__init__(device=device, frame=frame or getattr(model, "frame", IMAGE))
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         if propagation not in PROPAGATIONS:

@@ -8,6 +8,7 @@ from pathlib import Path
 import torch
 
 from tissuerl.data import MixedReplayBuffer, make_buffer
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.models import TissueDynamics, TissueDynamicsEnsemble
 from tissuerl.planners import (
     PlannerSettings,
@@ -43,10 +44,11 @@ def make_planner(
     seed: int | None = None,
     risk: float = PlannerSettings.risk,
     state_cost: StateCost | None = None,
+    frame: Frame | None = None,
 ):
     """A registered planner by name (:func:`tissuerl.planners.make_planner` with keywords)."""
     settings = PlannerSettings(
-        num_candidates, horizon, step_px, max_step_px, seed, risk, state_cost
+        num_candidates, horizon, step_px, max_step_px, seed, risk, state_cost, frame
     )
     return _make_planner(name, model, workspace_px=workspace_px, settings=settings)
 
@@ -80,16 +82,25 @@ def __getattr__(name: str):
 
 
 def make_learner_parts(
-    num_points: int, num_arms: int, *, seed: int, capacity: int = 100_000, members: int = 1
+    num_points: int,
+    num_arms: int,
+    *,
+    seed: int,
+    capacity: int = 100_000,
+    members: int = 1,
+    frame: Frame = IMAGE,
 ) -> tuple[TissueDynamics | TissueDynamicsEnsemble, MixedReplayBuffer]:
     """The paper's world model (2 x 12 ReLU; an ensemble of ``members`` of them when > 1) and
-    empty demonstration/exploration buffers."""
+    empty demonstration/exploration buffers, in the task's ``frame`` (``env.frame``)."""
     if members > 1:
-        model = TissueDynamicsEnsemble(members, num_points, num_arms, seed=seed)
+        model = TissueDynamicsEnsemble(members, num_points, num_arms, seed=seed, frame=frame)
     else:
-        model = TissueDynamics(num_points, num_arms, seed=seed)
+        model = TissueDynamics(num_points, num_arms, seed=seed, frame=frame)
     buffers = MixedReplayBuffer(
-        make_buffer(capacity, seed=seed + 1), make_buffer(capacity, seed=seed + 2), seed=seed + 3
+        make_buffer(capacity, seed=seed + 1),
+        make_buffer(capacity, seed=seed + 2),
+        seed=seed + 3,
+        frame=frame,
     )
     return model, buffers
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.planners import move_displacements, random_moves
 
 __all__ = ["EpsilonGreedy", "linear_epsilon"]
@@ -37,8 +38,9 @@ class EpsilonGreedy:
         eps_start: epsilon at action 0.
         eps_end: epsilon from ``budget`` actions on.
         budget: actions over which epsilon falls.
-        step_px: size of a random move, pixels.
+        step_px: size of a random move, pixels (the frame's unit).
         seed: seed of the private generator.
+        frame: the positions' frame, whose moves are drawn (a camera frame's seven).
 
     Examples:
         >>> eg = EpsilonGreedy(num_arms=2, budget=100, seed=0)
@@ -57,8 +59,10 @@ class EpsilonGreedy:
         budget: int = 5000,
         step_px: float = 5.0,
         seed: int | None = None,
+        frame: Frame = IMAGE,
     ) -> None:
         self.num_arms = int(num_arms)
+        self.frame = frame
         self.eps_start, self.eps_end, self.budget = float(eps_start), float(eps_end), int(budget)
         self.step_px = float(step_px)
         self.generator = torch.Generator()
@@ -73,8 +77,8 @@ class EpsilonGreedy:
 
     def random_action(self, batch: int) -> torch.Tensor:
         """``batch`` random joint moves as wrist displacements, pixels ``[batch, A, 2]``."""
-        moves = random_moves((batch, self.num_arms), generator=self.generator)
-        return move_displacements(moves, self.step_px)
+        moves = random_moves((batch, self.num_arms), generator=self.generator, frame=self.frame)
+        return move_displacements(moves, self.step_px, self.frame)
 
     def act(
         self, observation: TensorDictBase, planner, actions: int
@@ -92,7 +96,8 @@ class EpsilonGreedy:
         if not bool(explored.all()):
             greedy = observation.reshape(n)[~explored].clone()
             action[~explored] = planner(greedy)["action"].to(action)
-        return action.reshape(*batch_shape, self.num_arms, 2), explored.reshape(batch_shape)
+        shape = (*batch_shape, self.num_arms, self.frame.dim)
+        return action.reshape(shape), explored.reshape(batch_shape)
 
     def state_dict(self) -> dict:
         return {"generator": self.generator.get_state()}

@@ -10,7 +10,9 @@
 An env here is any TorchRL env with ``tissue_px``, ``robot_px``, ``target_px``,
 ``error_px2`` observations and an ``action`` ``[*B, A, 2]`` in pixels, batch ``()`` or ``[B]``:
 every backend of :class:`tissuerl.envs.TaskEnv` (``TissueEnv``, ``RavenEnv``, ...). The success
-threshold is the env's own (``env.task_spec.success_px2``) unless a loop is given one.
+threshold is the env's own (``env.task_spec.success_px2``) unless a loop is given one. An env
+in another frame (``env.frame``, e.g. :data:`tissuerl.frames.CAMERA`) has that frame's keys
+(``tissue_mm``, ..., ``error_mm2``), and thresholds and steps are in its unit.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 
 from tissuerl.costs import SUCCESS_PX2
 from tissuerl.data import to_transitions
+from tissuerl.frames import IMAGE, Frame
 from tissuerl.training.checkpoint import Checkpointer
 from tissuerl.training.config import LfDConfig, MBRLConfig
 from tissuerl.training.exploration import EpsilonGreedy
@@ -38,6 +41,7 @@ __all__ = [
     "run_lfd",
     "run_mbrl",
     "episode_threshold",
+    "frame_of",
     "success_threshold",
 ]
 
@@ -56,14 +60,19 @@ def episode_threshold(env) -> float | torch.Tensor:
     return success_threshold(env) if per_target is None else per_target
 
 
-def _planner_info(planner, observation: TensorDictBase) -> tuple[float, float]:
-    """``(mean h*, mean step px)`` of the planner's last decision (NaN where not offered)."""
+def frame_of(env) -> Frame:
+    """The frame of an env's positions (``env.frame``; image pixels for an env without one)."""
+    return getattr(env, "frame", IMAGE)
+
+
+def _planner_info(planner, observation: TensorDictBase, frame: Frame) -> tuple[float, float]:
+    """``(mean h*, mean step)`` of the planner's last decision (NaN where not offered)."""
     h = getattr(planner, "last_horizon", None)
     h_star = math.nan if h is None else float(torch.as_tensor(h, dtype=torch.float32).mean())
     schedule = getattr(planner, "step_schedule", None)
     step = math.nan
     if schedule is not None:
-        step = float(schedule(observation.get("error_px2").squeeze(-1)).float().mean())
+        step = float(schedule(observation.get(frame.error_key).squeeze(-1)).float().mean())
     return h_star, step
 
 
@@ -130,6 +139,7 @@ def run_mbrl(
         The learner.
     """
     batch = env.batch_size.numel()
+    frame = frame_of(env)
     budget = config.exploration_actions if stop_after is None else stop_after
     per_episode = config.episode_length * batch
     obs = None
@@ -145,15 +155,15 @@ def run_mbrl(
         obs = obs.clone(False)
         obs.set("action", action)
         out = env.step(obs)
-        loss = learner.observe(to_transitions(out))
+        loss = learner.observe(to_transitions(out, frame))
         nxt = out.get("next")
         if log is not None:
             h_star, step = (math.nan, config.explore_step_px)
             if not bool(explored.all()):
-                h_star, _ = _planner_info(planner, nxt)
+                h_star, _ = _planner_info(planner, nxt, frame)
             log.log(
                 learner.actions,
-                error_px2=float(nxt.get("error_px2").float().mean()),
+                error_px2=float(nxt.get(frame.error_key).float().mean()),
                 h_star=h_star,
                 epsilon=eps,
                 step_px=step,
@@ -229,10 +239,11 @@ def control(
         watch: called with every observation, the reset's and each step's (e.g. to compare
             what vision tracked with the simulator's ground truth); it may read, not keep it.
     """
-    bs = env.batch_size
+    bs, frame = env.batch_size, frame_of(env)
     td = TensorDict({}, batch_size=bs)
     if target_px is not None:
-        td.set("target_px", torch.as_tensor(target_px, dtype=torch.float32).reshape(*bs, -1, 2))
+        target = torch.as_tensor(target_px, dtype=torch.float32)
+        td.set(frame.target_key, target.reshape(*bs, -1, frame.dim))
     if hasattr(planner, "reset"):
         planner.reset()
     obs = env.reset(td)
@@ -242,7 +253,7 @@ def control(
         threshold_px2 is None
     ):  # after the reset: a task with unreachable targets has per-target floors
         threshold_px2 = episode_threshold(env)
-    errors = [obs.get("error_px2").squeeze(-1).clone()]
+    errors = [obs.get(frame.error_key).squeeze(-1).clone()]
     success = torch.where(errors[0] < threshold_px2, 0, -1)
     h_stars, frames = [], []
     for k in range(1, max_actions + 1):
@@ -259,14 +270,14 @@ def control(
         out = env.step(obs)
         if learner is not None:
             active = ~done.reshape(-1) if stop_on_success else torch.ones_like(done.reshape(-1))
-            trans = to_transitions(out)[active]
+            trans = to_transitions(out, frame)[active]
             if trans.batch_size.numel():
                 learner.observe(trans)
         nxt = out.get("next")
         if watch is not None:
             watch(nxt)
-        err = nxt.get("error_px2").squeeze(-1).clone()
-        h_star, step = _planner_info(planner, obs)
+        err = nxt.get(frame.error_key).squeeze(-1).clone()
+        h_star, step = _planner_info(planner, obs, frame)
         errors.append(err)
         h_stars.append(torch.full_like(err, h_star))
         success = torch.where((success < 0) & (err < threshold_px2), k, success)
