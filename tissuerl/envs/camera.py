@@ -59,6 +59,25 @@ class PinholeCamera:
         """Principal point in pixels, with pixel centres at integer coordinates."""
         return self.width / 2 - 0.5, self.height / 2 - 0.5
 
+    def intrinsic_matrix(self) -> np.ndarray:
+        """OpenCV's camera matrix K, ``[3, 3]``: the focal length in pixels on the diagonal and
+        the principal point at :attr:`centre_px`, so that with :meth:`world_to_camera`
+        ``K @ (R @ X + t)``, divided by its last entry, is :meth:`project` of ``X``."""
+        cx, cy = self.centre_px
+        f = self.focal_px
+        return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+
+    def world_to_camera(self) -> tuple[np.ndarray, np.ndarray]:
+        """The world-to-camera transform in OpenCV's camera convention (x right, y down, z
+        forward along the optical axis), as ``X_cam = R @ X_world + t``.
+
+        Returns:
+            ``(R, t)``: a rotation ``[3, 3]`` and a translation ``[3]``, metres.
+        """
+        # MuJoCo's camera axes are x right, y up, z backward: OpenCV's are (x, -y, -z).
+        rotation = (self.rotation * np.array([1.0, -1.0, -1.0])).T
+        return rotation, -rotation @ np.asarray(self.position, dtype=np.float64)
+
     def project(self, points: np.ndarray) -> np.ndarray:
         """Project world points to pixels.
 
