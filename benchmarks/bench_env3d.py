@@ -5,7 +5,7 @@ period moves both wrists by a random step of up to ``--step-mm`` along each came
 within ``--workspace-mm`` of their rest positions (and out of the support by the sim itself).
 Real-time factor = control period / wall time per period; the bar for the 3-D task is 4x real
 time without pixels (<= 125 ms a period). A stereo pair is ``TissueSim3D.render_pair()``:
-two offscreen renders of one GL context.
+two offscreen renders of one GL context, with the springs drawn or not (``fast=True``).
 """
 
 from __future__ import annotations
@@ -45,13 +45,13 @@ def time_periods(
     return times, moved
 
 
-def time_renders(sim: TissueSim3D, pairs: int) -> list[float]:
+def time_renders(sim: TissueSim3D, pairs: int, fast: bool = False) -> list[float]:
     """Wall times (seconds) of ``render_pair``, after one untimed pair (GL context set-up)."""
-    sim.render_pair()
+    sim.render_pair(fast=fast)
     times = []
     for _ in range(pairs):
         t = time.perf_counter()
-        sim.render_pair()
+        sim.render_pair(fast=fast)
         times.append(time.perf_counter() - t)
     return times
 
@@ -76,10 +76,12 @@ def main(argv: list[str] | None = None) -> None:
     period_times, moved = time_periods(sim, args.periods, args.step_mm, args.workspace_mm)
     med = statistics.median(period_times)
     render = statistics.median(time_renders(sim, args.pairs))
+    render_fast = statistics.median(time_renders(sim, args.pairs, fast=True))
     print(f"{'measure':<28} {'ms':>9} {'x real time':>12}")
     print(f"{'period, no pixels':<28} {med * 1e3:9.1f} {PERIOD_S / med:12.1f}")
     print(f"{'physics step':<28} {med / steps * 1e3:9.3f}")
     print(f"{'stereo pair (2 renders)':<28} {render * 1e3:9.1f}")
+    print(f"{'stereo pair, fast look':<28} {render_fast * 1e3:9.1f}")
     both = med + render
     print(f"{'period + stereo pair':<28} {both * 1e3:9.1f} {PERIOD_S / both:12.1f}")
     print(f"largest marker displacement from rest: {moved:.1f} mm ({nodes} nodes)")

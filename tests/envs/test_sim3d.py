@@ -214,15 +214,30 @@ def _green_centroids(image: np.ndarray, expected: np.ndarray) -> np.ndarray:
     return blobs[nearest]
 
 
-@pytest.mark.parametrize("offset_mm", [(0.0, 0.0, 0.0), (6.0, -4.0, -10.0)])
-def test_rendered_markers_match_projections(rest, offset_mm):
+@pytest.mark.parametrize(
+    "offset_mm, fast",
+    [((0.0, 0.0, 0.0), False), ((6.0, -4.0, -10.0), False), ((6.0, -4.0, -10.0), True)],
+)
+def test_rendered_markers_match_projections(rest, offset_mm, fast):
     if any(offset_mm):
         _move(rest, offset_mm)
-    for view, image in zip(("left", "right"), rest.render_pair(), strict=True):
+    for view, image in zip(("left", "right"), rest.render_pair(fast=fast), strict=True):
         assert image.shape == (rest.scene.image_height, rest.scene.image_width, 3)
         assert image.dtype == np.uint8
         expected = rest.tissue_px(view)
         np.testing.assert_allclose(_green_centroids(image, expected), expected, atol=0.5)
+
+
+def test_fast_look_hides_only_the_springs(rest):
+    full, fast = rest.render("right"), rest.render("right", fast=True)
+    changed = np.any(full != fast, axis=-1)
+    assert changed.mean() > 0.05  # the springs cover a good part of the sheet's image
+
+    def green(img):
+        return (img[..., 1] > 120) & (img[..., 0] < 100) & (img[..., 2] < 100)
+
+    # ... but not the markers: the same green pixels, to a few at the blobs' rims.
+    assert np.count_nonzero(green(full) != green(fast)) < 0.05 * np.count_nonzero(green(full))
 
 
 def test_whole_sheet_and_wrists_stay_in_both_views(rest):

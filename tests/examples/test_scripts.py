@@ -80,6 +80,15 @@ def test_bench_env(tmp_path):
     figure(r"batched speed-up\s+:\s+NUMBERx", stdout)
 
 
+def test_bench_env3d(tmp_path):
+    stdout = run("benchmarks/bench_env3d.py", ["--periods", "2", "--pairs", "1"], tmp_path)
+    figure(r"^period, no pixels\s+NUMBER\s", stdout)  # ms per period
+    assert figure(r"^period, no pixels\s+\S+\s+NUMBER$", stdout)  # x real time
+    for row in ("physics step", "stereo pair \\(2 renders\\)", "stereo pair, fast look"):
+        figure(rf"^{row}\s+NUMBER", stdout)
+    assert figure(r"displacement from rest: NUMBER mm", stdout) > 1.0  # the moves move it
+
+
 def test_bench_study(tmp_path):
     stdout = run("benchmarks/bench_study.py", ["--quick"], tmp_path)
     for workers in (1, 2):

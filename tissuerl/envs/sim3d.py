@@ -106,6 +106,7 @@ class TissueSim3D:
         self._rest_state = _settled_state(scene)
         self.set_state(self._rest_state)
         self._renderer: mujoco.Renderer | None = None
+        self._options = {False: mujoco.MjvOption(), True: mujoco.MjvOption()}  # by ``fast``
         #: Set when a step met an unstable acceleration (MuJoCo silently reset the physics).
         self.diverged = False
         #: Per wrist: whether the last :meth:`move_wrists` lifted or moved its target out of
@@ -296,22 +297,33 @@ class TissueSim3D:
             )
 
     # -- rendering -------------------------------------------------------------------------
-    def render(self, view: str = "left") -> np.ndarray:
+    def render(self, view: str = "left", *, fast: bool = False) -> np.ndarray:
         """Render one view offscreen: ``[H, W, 3]`` uint8 RGB.
 
         One ``mujoco.Renderer`` (one GL context) serves both views and is kept between calls.
+
+        Args:
+            view: ``"left"`` or ``"right"``.
+            fast: hide the spring tendons, the sheet's look between its nodes. In software
+                OpenGL (Mesa's llvmpipe, ``MUJOCO_GL=egl`` without a GPU) their ~340
+                capsules take three quarters of a frame (measured 150 against 37 ms a view
+                on this 2-core machine, loaded); the node spheres, markers and grippers stay,
+                and the markers' centroids stay on their projections.
         """
         self.camera(view)  # validates the name
         if self._renderer is None:
             self._renderer = mujoco.Renderer(
                 self.model, self.scene.image_height, self.scene.image_width
             )
-        self._renderer.update_scene(self.data, camera=view)
+            for look in (False, True):
+                self._options[look].flags[mujoco.mjtVisFlag.mjVIS_TENDON] = not look
+        self._renderer.update_scene(self.data, camera=view, scene_option=self._options[fast])
         return self._renderer.render()
 
-    def render_pair(self) -> tuple[np.ndarray, np.ndarray]:
-        """Render both views: ``(left, right)``, each ``[H, W, 3]`` uint8 RGB."""
-        return self.render("left"), self.render("right")
+    def render_pair(self, *, fast: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Render both views: ``(left, right)``, each ``[H, W, 3]`` uint8 RGB (``fast``: as
+        :meth:`render`)."""
+        return self.render("left", fast=fast), self.render("right", fast=fast)
 
     def close(self) -> None:
         """Free the offscreen renderer, if one was made."""
