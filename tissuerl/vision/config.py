@@ -1,4 +1,5 @@
-"""Configuration of the marker tracker: colour classes, segmentation and filter settings."""
+"""Configuration of the marker trackers: colour classes, segmentation and filter settings, and
+the stereo tracker's matching and 3-D filter settings."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from typing import Literal
 __all__ = [
     "ColorClass",
     "KalmanConfig",
+    "StereoConfig",
     "TrackerConfig",
     "default_color_classes",
 ]
@@ -222,3 +224,66 @@ class TrackerConfig:
             if c.name == name:
                 return c
         raise KeyError(f"no colour class {name!r}; known: {[c.name for c in self.classes]}")
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """Everything :class:`~tissuerl.vision.StereoTracker` needs beyond the calibration.
+
+    Time is counted in frames (pairs), positions in millimetres in the left camera's frame.
+
+    Args:
+        tracker: Per-view tracker settings (the marker classes, segmentation, 2-D filters);
+            both views use them. Size the classes' area limits for the stereo camera (e.g.
+            ``TrackerConfig.for_counts(area_scale=...)``).
+        epipolar_tol_px: A left and a right detection can be one marker only if the right one
+            lies within this distance of the left one's epipolar line (for a rectified pair:
+            their rows differ by at most this), undistorted pixels. Clean centroids are good
+            to ~0.1 px; 2 px leaves room for noise, blur and a calibration slightly off.
+        depth_range_mm: ``(near, far)`` distances along both optical axes between which a
+            triangulated marker may lie, mm; pairs outside are not the same marker.
+        reprojection_gate_px: When a marker's left and right labels are (re)matched, a right
+            detection farther than this from the projection of the 3-D prediction cannot be
+            its partner, pixels.
+        measurement_std_px: Standard deviation of one centroid in one view, pixels; with the
+            calibration it gives each triangulated point's covariance (its depth ~10x less
+            certain than its lateral position for an 8 mm baseline at 120 mm).
+        accel_std_mm: Standard deviation of the unmodelled acceleration of the 3-D
+            constant-velocity filter, mm per frame^2.
+        initial_velocity_std_mm: Standard deviation of the velocity at first sight, mm per
+            frame.
+        max_misses: After this many consecutive pairs without a triangulation a marker is
+            reported lost (``tracking_ok`` False) and its filter stops extrapolating.
+    """
+
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    epipolar_tol_px: float = 2.0
+    depth_range_mm: tuple[float, float] = (10.0, 1000.0)
+    reprojection_gate_px: float = 30.0
+    measurement_std_px: float = 0.15
+    accel_std_mm: float = 2.0
+    initial_velocity_std_mm: float = 5.0
+    max_misses: int = 5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.tracker, TrackerConfig):
+            raise TypeError(
+                f"StereoConfig.tracker must be a TrackerConfig, got {type(self.tracker).__name__}"
+            )
+        for name in (
+            "epipolar_tol_px",
+            "reprojection_gate_px",
+            "measurement_std_px",
+            "accel_std_mm",
+            "initial_velocity_std_mm",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"StereoConfig.{name} must be > 0, got {getattr(self, name)}")
+        near, far = self.depth_range_mm
+        if not 0 < near < far:
+            raise ValueError(
+                f"StereoConfig.depth_range_mm must be (near, far) with 0 < near < far mm, "
+                f"got {self.depth_range_mm}"
+            )
+        if self.max_misses < 1:
+            raise ValueError("StereoConfig.max_misses must be >= 1")
