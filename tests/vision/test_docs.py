@@ -8,8 +8,10 @@ import importlib
 import pytest
 
 MODULES = [
+    "tissuerl.vision.calibration",
     "tissuerl.vision.filtering",
     "tissuerl.vision.segmentation",
+    "tissuerl.vision.stereo",
     "tissuerl.vision.tracker",
     "tissuerl.vision.transform",
 ]

@@ -3,7 +3,8 @@
 Colour segmentation, sub-pixel centroids, label assignment and Kalman smoothing of the
 tissue points and robot wrists (the paper's "Computer Vision Algorithm"), a TorchRL
 transform that observes any rendering env through them, frame sources, overlays, the
-homography between two cameras' views of the tissue plane, and an audit of tracking against
+homography between two cameras' views of the tissue plane, stereo tracking (calibration,
+triangulation, markers tracked in 3-D millimetres), and an audit of tracking against
 a simulator's ground truth (hidden markers, swapped labels).
 Names load from their modules on first use.
 """
@@ -14,6 +15,7 @@ from tissuerl._lazy import lazy_exports
 
 __all__ = [
     "Blobs",
+    "CalibrationError",
     "CameraDeviceSource",
     "ColorClass",
     "FrameSource",
@@ -23,8 +25,13 @@ __all__ = [
     "KalmanConfig",
     "MarkerTracker",
     "PointFilter",
+    "PointFilter3D",
     "Segmenter",
     "SimCameraSource",
+    "StereoCalibration",
+    "StereoConfig",
+    "StereoObservation",
+    "StereoTracker",
     "TrackResult",
     "TrackerConfig",
     "TrackingAudit",
@@ -36,15 +43,19 @@ __all__ = [
     "default_color_classes",
     "draw_overlay",
     "map_px",
+    "opencv_pose_from_mujoco",
     "plane_homography",
+    "project",
     "swapped_labels",
     "tracking_specs",
+    "triangulate",
     "write_png",
     "write_video",
 ]
 
 _WHERE = {
     "Blobs": "segmentation",
+    "CalibrationError": "calibration",
     "CameraDeviceSource": "sources",
     "ColorClass": "config",
     "FrameSource": "sources",
@@ -54,8 +65,13 @@ _WHERE = {
     "KalmanConfig": "config",
     "MarkerTracker": "tracker",
     "PointFilter": "filtering",
+    "PointFilter3D": "filtering",
     "Segmenter": "segmentation",
     "SimCameraSource": "sources",
+    "StereoCalibration": "calibration",
+    "StereoConfig": "config",
+    "StereoObservation": "stereo",
+    "StereoTracker": "stereo",
     "TrackResult": "tracker",
     "TrackerConfig": "config",
     "TrackingAudit": "audit",
@@ -67,9 +83,12 @@ _WHERE = {
     "default_color_classes": "config",
     "draw_overlay": "overlay",
     "map_px": "homography",
+    "opencv_pose_from_mujoco": "calibration",
     "plane_homography": "homography",
+    "project": "calibration",
     "swapped_labels": "audit",
     "tracking_specs": "transform",
+    "triangulate": "calibration",
     "write_png": "overlay",
     "write_video": "overlay",
 }
