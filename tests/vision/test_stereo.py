@@ -134,8 +134,8 @@ def test_triangulate_inverts_project(x, y, z, distorted):
     cal = _distorted() if distorted else StereoCalibration.from_dict(_PARALLEL.to_dict())
     X = np.array([[x, y, z]])
     back = triangulate(cal, project(cal, X, "left"), project(cal, X, "right"))
-    # Undistortion is iterative (OpenCV's fixed number of steps): ~1e-7 mm here.
-    np.testing.assert_allclose(back, X, atol=1e-5 if distorted else 1e-6)
+    # Undistortion is iterative; with the tight criteria it is exact to ~1e-11 mm here.
+    np.testing.assert_allclose(back, X, atol=1e-6)
 
 
 _K = np.array([[581.8, 0.0, 321.5], [0.0, 581.8, 240.5], [0.0, 0.0, 1.0]])

@@ -197,7 +197,7 @@ class StereoCalibration:
         out = np.full_like(px, np.nan)
         ok = np.isfinite(px).all(axis=1)
         if ok.any():
-            out[ok] = cv2.undistortPoints(px[ok].reshape(-1, 1, 2), K, d, P=K).reshape(-1, 2)
+            out[ok] = _undistort(px[ok].reshape(-1, 1, 2), K, d).reshape(-1, 2)
         return out
 
     def epipolar_distance(
@@ -374,6 +374,19 @@ class StereoCalibration:
         )
 
     __hash__ = None  # type: ignore[assignment]  # holds arrays
+
+
+# OpenCV's default stops undistortion after 5 fixed-point steps: ~1e-3 px off near the edge
+# of a frame with moderate distortion. These steps reach ~1e-9 px.
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
+def _undistort(px: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """``cv2.undistortPoints`` back into pixels of ``K`` with tight iteration criteria
+    (OpenCV 5 takes them as an argument, OpenCV 4 through ``undistortPointsIter``)."""
+    if hasattr(cv2, "undistortPointsIter"):
+        return cv2.undistortPointsIter(px, K, dist, None, K, _UNDISTORT_CRITERIA)
+    return cv2.undistortPoints(px, K, dist, None, None, K, _UNDISTORT_CRITERIA)
 
 
 def _view(view: str) -> str:
