@@ -26,9 +26,20 @@ from tissuerl.envs import (
     UnknownTaskError,
     bound_and_clip,
 )
+from tissuerl.frames import CAMERA
 from tissuerl.models import TissueDynamics
 from tissuerl.planners import JacobianServo, RandomShooting
 from tissuerl.training import control
+
+#: The kinematic toy in a camera frame: millimetres, 3-D positions.
+CAMERA_TOY = KinematicConfig(
+    frame=CAMERA,
+    home_px=((-10.0, 0.0, 100.0), (10.0, 0.0, 100.0)),
+    tissue_rest_px=((-8.0, -10.0, 100.0), (8.0, -10.0, 100.0), (-8.0, 10.0, 98.0), (8, 10, 98)),
+    workspace_half_px=8.0,
+    max_step_px=2.0,
+    success_px2=2.0,
+)
 
 BACKENDS = {
     "tissue-state": lambda seed: TissueEnv(seed=seed),
@@ -36,6 +47,7 @@ BACKENDS = {
     "kinematic-state": lambda seed: KinematicEnv(seed=seed),
     "kinematic-vision": lambda seed: KinematicEnv(seed=seed, obs_source="vision"),
     "kinematic-batch": lambda seed: KinematicEnv(seed=seed, batch_size=[3]),
+    "kinematic-camera-state": lambda seed: KinematicEnv(CAMERA_TOY, seed=seed),
 }
 # every built-in task but "paper" (above), through state and vision
 for _name in tissuerl.list_tasks():
@@ -45,12 +57,14 @@ for _name in tissuerl.list_tasks():
         )
 
 
-def _policy(seed: int):
+def _policy(seed: int, env: TaskEnv):
+    """Uniform random actions within 80 % of the env's bound, in its frame."""
     gen = torch.Generator().manual_seed(seed)
+    shape = (env.num_arms, env.frame.dim)
+    scale = 0.8 * env.task_spec.max_step_px
 
     def policy(td):
-        shape = td.batch_size
-        td["action"] = (torch.rand(*shape, 2, 2, generator=gen) * 2 - 1) * 8.0
+        td["action"] = (torch.rand(*td.batch_size, *shape, generator=gen) * 2 - 1) * scale
         return td
 
     return policy
@@ -62,21 +76,22 @@ def test_every_backend_passes_the_same_battery(backend: str) -> None:
     observation) fails here, before a planner or a learning loop sees it."""
     make = BACKENDS[backend]
     env, twin, other = make(0), make(0), make(1)
+    f = env.frame
     try:
         check_env_specs(other)
-        a = env.rollout(4, _policy(0), break_when_any_done=False)
-        b = twin.rollout(4, _policy(0), break_when_any_done=False)
+        a = env.rollout(4, _policy(0, env), break_when_any_done=False)
+        b = twin.rollout(4, _policy(0, env), break_when_any_done=False)
         # same seed, same run (two GL contexts may differ in a rotated edge's last bit)
         tol = 1e-3 if backend.endswith("vision") else 0.0
-        torch.testing.assert_close(a["next", "tissue_px"], b["next", "tissue_px"], atol=tol, rtol=0)
-        assert torch.equal(a["target_px"], b["target_px"])
-        assert not torch.equal(a["target_px"], other.reset()["target_px"]), "targets randomised"
-        tissue = a["next", "tissue_px"]
+        tissue = a["next", f.tissue_key]
+        torch.testing.assert_close(tissue, b["next", f.tissue_key], atol=tol, rtol=0)
+        assert torch.equal(a[f.target_key], b[f.target_key])
+        assert not torch.equal(a[f.target_key], other.reset()[f.target_key]), "targets random"
         assert (tissue[1:] - tissue[:-1]).abs().amax() > 0.1, "the tissue follows the wrists"
-        assert torch.equal(a["next", "reward"], -a["next", "error_px2"])
-        err = ((a["next", "tissue_px"] - a["target_px"]) ** 2).sum((-2, -1))
+        assert torch.equal(a["next", "reward"], -a["next", f.error_key])
+        err = ((tissue - a[f.target_key]) ** 2).sum((-2, -1))
         if backend.endswith("state"):  # with vision, the error stays the ground truth's
-            torch.testing.assert_close(a["next", "error_px2"].squeeze(-1), err)
+            torch.testing.assert_close(a["next", f.error_key].squeeze(-1), err)
         assert isinstance(env, TaskEnv) and env.task_spec == TaskSpec.of(env.config)
     finally:
         for e in (env, twin, other):
@@ -125,7 +140,7 @@ def test_termination_and_truncation_follow_the_spec() -> None:
     nxt = env.step(td)["next"]
     assert nxt["terminated"].item() and nxt["done"].item()
     env.reset()  # a sampled target: far from the start
-    out = env.rollout(10, _policy(0), break_when_any_done=True)
+    out = env.rollout(10, _policy(0, env), break_when_any_done=True)
     assert out.shape[0] == 3 and out["next", "truncated"][-1].item()
 
 
@@ -225,7 +240,7 @@ def test_a_backend_reporting_lost_truncates_the_episode() -> None:
             return out
 
     env = Blind(seed=0)
-    out = env.rollout(10, _policy(0), break_when_any_done=True)
+    out = env.rollout(10, _policy(0, env), break_when_any_done=True)
     assert out.shape[0] == 2
     assert out["next", "truncated"][:, 0].tolist() == [False, True]
     assert not out["next", "terminated"].any()

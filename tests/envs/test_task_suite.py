@@ -22,11 +22,11 @@ from tissuerl.envs.suite import PAPER
 BUILTIN = tissuerl.list_tasks()
 
 
-def _random_policy(seed: int, bound: float = 10.0):
+def _random_policy(seed: int, key: str = "robot_px", bound: float = 10.0):
     gen = torch.Generator().manual_seed(seed)
 
     def policy(td):
-        td["action"] = (torch.rand(td["robot_px"].shape, generator=gen) * 2 - 1) * bound
+        td["action"] = (torch.rand(td[key].shape, generator=gen) * 2 - 1) * bound
         return td
 
     return policy
@@ -48,19 +48,24 @@ def test_every_planner_drives_every_task(name: str) -> None:
     from tissuerl.training.builders import make_learner_parts, model_members
 
     env = tissuerl.make(name, seed=5, obs_source="state")
-    settings = PlannerSettings(num_candidates=64, horizon=3, seed=0)
+    f = env.frame
+    step = env.task_spec.step_schedule
+    settings = PlannerSettings(num_candidates=64, horizon=3, seed=0, step_px=step, frame=f)
     for planner_name in list_planners():
         members = model_members(planner_name)
-        model, _ = make_learner_parts(env.num_points, env.num_arms, seed=0, members=members)
+        model, _ = make_learner_parts(
+            env.num_points, env.num_arms, seed=0, members=members, frame=f
+        )
         model = model if planner_entry(planner_name).uses_model else None
         planner = make_planner(
             planner_name, model, workspace_px=env.workspace_px, settings=settings
         )
         # one episode: with grasp jitter (heterogeneous) the workspace moves at a reset
         td = env.rollout(3, policy=planner)
-        assert torch.isfinite(td["next", "tissue_px"]).all()
+        assert torch.isfinite(td["next", f.tissue_key]).all()
+        assert td["action"].shape[-1] == f.dim
         ws = env.workspace_px
-        robot = td["next", "robot_px"]
+        robot = td["next", f.robot_key]
         assert ((robot >= ws[:, 0] - 1e-3) & (robot <= ws[:, 1] + 1e-3)).all(), planner_name
     env.close()
 
@@ -71,15 +76,21 @@ def test_no_task_inverts_or_explodes_over_1000_random_actions(name: str) -> None
     """1,000 uniformly random actions up to 10 px (500 on each of two tissues stepped side by
     side; most push the wrists against their workspace walls): the env raises
     TissueSimulationError on a folded element or diverged physics, and the markers must stay
-    in the image."""
+    in the image. The 3-D tasks take 2 x 150 actions up to their 2 mm bound (their physics
+    costs 3x the planar one's), and their markers must stay in both views."""
     env = tissuerl.make(name, seed=21, batch_size=[2], obs_source="state", max_steps=1000)
-    td = env.rollout(500, _random_policy(21), break_when_any_done=False)
-    tissue = td["next", "tissue_px"]
-    spec = env.task_spec
-    assert torch.isfinite(tissue).all()
-    assert (tissue[..., 0] > 0).all() and (tissue[..., 0] < spec.image_width - 1).all()
-    assert (tissue[..., 1] > 0).all() and (tissue[..., 1] < spec.image_height - 1).all()
-    assert min(t.sim.min_area_ratio() for t in env.tasks) > 0
+    f, spec = env.frame, env.task_spec
+    planar = f.dim == 2
+    steps, bound = (500, 10.0) if planar else (150, spec.max_step_px)
+    td = env.rollout(steps, _random_policy(21, f.robot_key, bound), break_when_any_done=False)
+    views = ["tissue_px"] if planar else ["tissue_px_left", "tissue_px_right"]
+    assert torch.isfinite(td["next", f.tissue_key]).all()
+    for key in views:
+        tissue = td["next", key]
+        assert (tissue[..., 0] > 0).all() and (tissue[..., 0] < spec.image_width - 1).all()
+        assert (tissue[..., 1] > 0).all() and (tissue[..., 1] < spec.image_height - 1).all()
+    if planar:
+        assert min(t.sim.min_area_ratio() for t in env.tasks) > 0
     env.close()
 
 

@@ -45,7 +45,9 @@ class TaskEnv(EnvBase):
       wrist pixels; return each wrist's distance from its desired pixel after it, ``[n, A]``.
     - ``_read()``: ``{"tissue_px": [n, P, 2], "robot_px": [n, A, 2]}`` numpy pixels, plus
       ``"pixels"`` ``[n, H, W, 3]`` uint8 when rendering, ``"lost"`` ``[n]`` bool to truncate
-      an episode, and the tracking keys when the backend tracks markers itself.
+      an episode, and the tracking keys when the backend tracks markers itself (a simulator
+      that tracks its own frames adds ``"true_tissue"``, the exact positions: the error, the
+      reward and termination are then judged on them, as for the contract's own vision).
     - ``_workspaces()``: per tissue and arm wrist squares ``[n, A, 2, 2]`` pixels.
 
     and, for reachable targets, ``_settled_tissue(wrist_px, index)``: where the tissue points
@@ -212,16 +214,21 @@ class TaskEnv(EnvBase):
             rng = self._rng
         elif not isinstance(rng, np.random.Generator):
             rng = np.random.default_rng(rng)
-        ws = self._workspaces()[index]
-        m = self.target_margin_px
         if draw == "settled":
-            wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
+            wrist = self._target_placement(index, rng)
             return torch.as_tensor(self._settled_tissue(wrist, index), dtype=torch.float32)
         target = np.empty((self.num_points, self.frame.dim))
         for p in range(self.num_points):
-            wrist = rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
+            wrist = self._target_placement(index, rng)
             target[p] = self._settled_tissue(wrist, index)[p]
         return torch.as_tensor(target, dtype=torch.float32)
+
+    def _target_placement(self, index: int, rng: np.random.Generator) -> np.ndarray:
+        """A random wrist placement ``[A, D]`` for a sampled target: uniform in the
+        workspaces, ``target_margin_px`` inside (a backend may draw its own)."""
+        ws = self._workspaces()[index]
+        m = self.target_margin_px
+        return rng.uniform(ws[:, 0] + m, ws[:, 1] - m)
 
     # -- specs -----------------------------------------------------------------------------
     def _make_specs(self) -> None:
@@ -243,9 +250,7 @@ class TaskEnv(EnvBase):
             shape = (*bs, s.image_height, s.image_width, 3)
             obs["pixels"] = Bounded(low=0, high=255, shape=shape, dtype=torch.uint8)
         if self.obs_source == "vision":
-            from tissuerl.vision import tracking_specs
-
-            obs.update(tracking_specs(self.tracker_config, bs))
+            obs.update(self._tracking_specs())
         self.observation_spec = obs
         self.action_spec = Bounded(
             low=-s.max_step_px, high=s.max_step_px, shape=(*bs, a, d), dtype=torch.float32
@@ -255,6 +260,13 @@ class TaskEnv(EnvBase):
         self.full_done_spec = Composite(
             done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=bs
         )
+
+    def _tracking_specs(self) -> Composite:
+        """The specs of what vision adds (the single-view tracker's keys; a backend that
+        tracks otherwise, e.g. in a stereo pair, declares its own)."""
+        from tissuerl.vision import tracking_specs
+
+        return tracking_specs(self.tracker_config, self.batch_size)
 
     # -- EnvBase hooks ---------------------------------------------------------------------
     def _set_seed(self, seed: int | None) -> None:
@@ -314,7 +326,9 @@ class TaskEnv(EnvBase):
         tissue = torch.as_tensor(np.asarray(seen.pop(f.tissue_key)), **f32).reshape(*bs, p, d)
         robot = torch.as_tensor(np.asarray(seen.pop(f.robot_key)), **f32).reshape(*bs, a, d)
         target = torch.as_tensor(self._targets, **f32).reshape(*bs, p, d)
-        error = total_error(tissue, target).unsqueeze(-1)
+        truth = seen.pop("true_tissue", None)
+        judged = tissue if truth is None else torch.as_tensor(truth, **f32).reshape(*bs, p, d)
+        error = total_error(judged, target).unsqueeze(-1)
         lost = np.asarray(seen.pop("lost", np.zeros(bs.numel(), bool)), dtype=bool)
         out = {
             f.tissue_key: tissue,

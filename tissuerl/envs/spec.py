@@ -14,6 +14,7 @@ import numpy as np
 
 from tissuerl.costs import SUCCESS_PX2
 from tissuerl.frames import IMAGE, Frame
+from tissuerl.planners.schedule import StepSchedule
 
 __all__ = ["TaskSpec", "bound_and_clip"]
 
@@ -34,6 +35,8 @@ class TaskSpec:
         frame: where positions and actions live (:data:`~tissuerl.frames.IMAGE`: pixels;
             :data:`~tissuerl.frames.CAMERA`: millimetres in a stereo camera's frame, where
             ``max_step_px`` is in mm and ``success_px2`` in mm²).
+        step_schedule: the task's own step-size schedule in the frame's unit, or ``None``
+            for the paper's (5 / 2 / 1 px): a task in millimetres must give one.
     """
 
     num_points: int = 4
@@ -45,6 +48,7 @@ class TaskSpec:
     image_width: int = 644
     image_height: int = 482
     frame: Frame = IMAGE
+    step_schedule: StepSchedule | None = None
 
     def __post_init__(self) -> None:
         for name in ("num_points", "num_arms", "max_steps", "image_width", "image_height"):
@@ -59,14 +63,19 @@ class TaskSpec:
         """The spec of any task configuration that has these attributes (e.g. ``TissueConfig``)."""
         if isinstance(config, cls):
             return config
-        # ``frame`` is optional: configurations from before it are image-frame tasks
-        names = [f.name for f in dataclasses.fields(cls) if f.name != "frame"]
+        # ``frame`` and ``step_schedule`` are optional: without them, the paper's image task
+        optional = ("frame", "step_schedule")
+        names = [f.name for f in dataclasses.fields(cls) if f.name not in optional]
         missing = [n for n in names if not hasattr(config, n)]
         if missing:
             raise TypeError(f"{type(config).__name__} is no task configuration: lacks {missing}")
         try:
             fields = {n: getattr(config, n) for n in names}
-            return cls(**fields, frame=getattr(config, "frame", IMAGE))
+            return cls(
+                **fields,
+                frame=getattr(config, "frame", IMAGE),
+                step_schedule=getattr(config, "step_schedule", None),
+            )
         except ValueError as exc:  # name the user's class, not ours
             raise ValueError(str(exc).replace("TaskSpec.", f"{type(config).__name__}.")) from None
 

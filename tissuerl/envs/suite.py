@@ -17,7 +17,9 @@ import dataclasses
 
 from tissuerl.envs.registry import register_task
 from tissuerl.envs.scene import SceneConfig
+from tissuerl.envs.stereo_env import StereoTissueEnv
 from tissuerl.envs.task import TissueConfig
+from tissuerl.envs.task3d import Tissue3DConfig
 
 __all__ = [
     "CAMERA",
@@ -27,6 +29,8 @@ __all__ = [
     "PAPER",
     "STIFFENING",
     "SURFACE",
+    "TISSUE3D",
+    "TISSUE3D_LIFT",
     "UNREACHABLE",
     "VISCOELASTIC",
     "register_builtin_tasks",
@@ -118,6 +122,15 @@ CAMERA = dataclasses.replace(
 )
 
 
+#: A 3-D sheet under gravity on a support, seen by a stereo camera: wrists lift, lower and
+#: slide (boxes 20 x 20 mm, 12 mm up and 3 mm down), positions in millimetres.
+TISSUE3D = Tissue3DConfig()
+
+#: The 3-D sheet with targets that need lifting: each target's wrists were raised 6-12 mm off
+#: the support, so markers near the grasps must come off it (the flap's marker less so).
+TISSUE3D_LIFT = Tissue3DConfig(target_lift_mm=(6.0, 12.0))
+
+
 def register_builtin_tasks() -> None:
     """Register the built-in tasks (done once, when ``tissuerl.envs`` is imported)."""
     tasks = [
@@ -139,3 +152,9 @@ def register_builtin_tasks() -> None:
             env_kwargs={"obs_source": "vision"} if name == "occlusion" else None,
             demo_task="paper" if name == "camera" else None,
         )
+    stereo = [
+        ("tissue3d", TISSUE3D, "3-D sheet on a support, stereo camera, mm: lift, lower, slide"),
+        ("tissue3d-lift", TISSUE3D_LIFT, "the 3-D sheet with targets that need lifting"),
+    ]
+    for name, config, description in stereo:
+        register_task(name, config=config, env=StereoTissueEnv, description=description)

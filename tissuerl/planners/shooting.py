@@ -87,6 +87,12 @@ class ShootingPlanner(Planner):
         self.propagation, self.risk = propagation, float(risk)
         self.model = model.to(self.device)
         self.horizon = int(horizon)
+        if step_px is None and self.frame is not IMAGE:
+            raise ValueError(
+                f"{type(self).__name__}: the paper's step schedule is in pixels; in the "
+                f"{self.frame.name} frame pass step_px in {self.frame.unit} (a task's own: "
+                "env.task_spec.step_schedule)"
+            )
         self.step_schedule = as_step_schedule(StepSchedule() if step_px is None else step_px)
         self.workspace_px = None if workspace_px is None else torch.as_tensor(workspace_px)
         self.cost_fn = cost_fn

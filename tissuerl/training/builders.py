@@ -31,6 +31,11 @@ __all__ = [
 #: Ensemble size when a planner needs an ensemble and none is asked for (PETS uses 5).
 DEFAULT_MEMBERS = 5
 
+#: Hidden layers of the world model per frame: the paper's 2 x 12 for its 16 -> 8 image map;
+#: the camera frame's 24 -> 12 map gets 2 x 32 (on the 3-D task, LfD from three
+#: demonstrations reached 3 of 10 tuning targets with 2 x 12 and 8 of 10 with 2 x 32).
+DEFAULT_HIDDEN = {"image": (12, 12), "camera": (32, 32)}
+
 
 def make_planner(
     name: str,
@@ -89,13 +94,17 @@ def make_learner_parts(
     capacity: int = 100_000,
     members: int = 1,
     frame: Frame = IMAGE,
+    hidden_sizes: tuple[int, ...] | None = None,
 ) -> tuple[TissueDynamics | TissueDynamicsEnsemble, MixedReplayBuffer]:
     """The paper's world model (2 x 12 ReLU; an ensemble of ``members`` of them when > 1) and
-    empty demonstration/exploration buffers, in the task's ``frame`` (``env.frame``)."""
+    empty demonstration/exploration buffers, in the task's ``frame`` (``env.frame``);
+    ``hidden_sizes`` default to the frame's (:data:`DEFAULT_HIDDEN`)."""
+    hidden = DEFAULT_HIDDEN.get(frame.name, (12, 12)) if hidden_sizes is None else hidden_sizes
+    kwargs = dict(seed=seed, frame=frame, hidden_sizes=hidden)
     if members > 1:
-        model = TissueDynamicsEnsemble(members, num_points, num_arms, seed=seed, frame=frame)
+        model = TissueDynamicsEnsemble(members, num_points, num_arms, **kwargs)
     else:
-        model = TissueDynamics(num_points, num_arms, seed=seed, frame=frame)
+        model = TissueDynamics(num_points, num_arms, **kwargs)
     buffers = MixedReplayBuffer(
         make_buffer(capacity, seed=seed + 1),
         make_buffer(capacity, seed=seed + 2),
