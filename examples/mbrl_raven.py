@@ -231,13 +231,29 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_target(text: str, num_points: int) -> torch.Tensor:
+def parse_target(text: str, num_points: int, dim: int = 2) -> torch.Tensor:
     pts = [[float(x) for x in pair.split(",")] for pair in text.split(";") if pair.strip()]
     target = torch.tensor(pts, dtype=torch.float32)
-    if target.shape != (num_points, 2):
+    if target.shape != (num_points, dim):
         shape = tuple(target.shape)
-        raise SystemExit(f"--target needs {num_points} 'u,v' pairs, got shape {shape}")
+        form = "'u,v' pairs" if dim == 2 else "'x,y,z' triples (mm)"
+        raise SystemExit(f"--target needs {num_points} {form}, got shape {shape}")
     return target
+
+
+def task_step(args, env):
+    """``--step``, or the task's own schedule (the paper's in pixels; a 3-D task's in mm)."""
+    from tissuerl.planners import parse_step
+
+    step = parse_step(args.step)
+    return env.task_spec.step_schedule if args.step is None else step
+
+
+def explore_step(env, mb) -> float:
+    """The size of a random exploration move: the paper's 5 px, or a millimetre task's
+    largest scheduled step."""
+    schedule = env.task_spec.step_schedule
+    return mb.explore_step_px if schedule is None else max(schedule.steps_px)
 
 
 def load_demos(args, env, learner, summary: dict) -> None:
@@ -278,6 +294,9 @@ def load_demos(args, env, learner, summary: dict) -> None:
 def make_renderer(env, model):
     from tissuerl.vision import draw_overlay
 
+    if env.frame.dim == 3:
+        return make_stereo_renderer(env)
+
     def render(obs, planner):
         frame = obs["pixels"].numpy() if "pixels" in obs else env.render()
         action = obs.get("action", None) if planner is not None else None
@@ -295,6 +314,34 @@ def make_renderer(env, model):
             tissue_motion=motion,
             text=f"error {err:.0f} px^2",
         )
+
+    return render
+
+
+def make_stereo_renderer(env):
+    """Both views side by side, each with the markers, wrists and targets drawn in it (the
+    targets are millimetres: projected through the stereo calibration)."""
+    import numpy as np
+
+    from tissuerl.vision import draw_overlay, project
+
+    calibration = env.stereo_calibration()
+
+    def render(obs, planner):
+        views = []
+        for view in ("left", "right"):
+            target = project(calibration, obs["target_mm"].double().numpy(), view)
+            err = float(obs["error_mm2"].reshape(-1)[0])
+            views.append(
+                draw_overlay(
+                    env.render(view=view),
+                    tissue_px=obs[f"tissue_px_{view}"],
+                    robot_px=obs[f"robot_px_{view}"],
+                    target_px=torch.as_tensor(target, dtype=torch.float32),
+                    text=f"{view}: error {err:.2f} mm^2",
+                )
+            )
+        return np.concatenate(views, axis=1)
 
     return render
 
@@ -323,7 +370,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(run_dry(ros_config(args), TaskSpec.of(task_entry(args.task).config)))
     if args.threads:
         torch.set_num_threads(args.threads)
-    from tissuerl.planners import PlannerSettings, parse_step, planner_entry
+    from tissuerl.planners import PlannerSettings, planner_entry
     from tissuerl.training.builders import make_learner_parts, model_members
 
     t0 = time.perf_counter()
@@ -339,12 +386,12 @@ def main(argv: list[str] | None = None) -> dict:
     try:
         env = make_env(args)  # on the robot: connection and calibration
         if args.target:
-            target = parse_target(args.target, env.num_points)
+            target = parse_target(args.target, env.num_points, env.frame.dim)
         else:  # a reachable target, drawn by the backend (the robot drives there and back)
             target = env.sample_target(args.target_seed)
         members = model_members(args.planner, args.members)
         model, buffers = make_learner_parts(
-            env.num_points, env.num_arms, seed=args.seed, members=members
+            env.num_points, env.num_arms, seed=args.seed, members=members, frame=env.frame
         )
         uses_model = planner_entry(args.planner).uses_model
         settings = PlannerSettings(
@@ -353,6 +400,7 @@ def main(argv: list[str] | None = None) -> dict:
             max_step_px=env.task_spec.max_step_px,
             seed=args.seed,
             risk=args.risk,
+            frame=env.frame,
         )
         summary.update(members=members, risk=args.risk)
         learner = None
@@ -362,7 +410,7 @@ def main(argv: list[str] | None = None) -> dict:
             if uses_model and args.mode == "rl":
                 learner = explore(args, env, model, buffers, settings, summary)
             mpc = dataclasses.replace(settings, state_cost=occlusion_cost(args, env))
-            planner = make_planner(args, model, env, mpc, step_px=parse_step(args.step))
+            planner = make_planner(args, model, env, mpc, step_px=task_step(args, env))
             model = model if uses_model else None
         summary.update(occlusion=args.occlusion, online=not args.fixed_model)
         result = run_on_task(args, env, model, buffers, planner, learner, target, summary)
@@ -409,15 +457,17 @@ def explore(args, env, model, buffers, settings, summary: dict):
     )
 
     mb = MBRLConfig(exploration_actions=args.budget, seed=args.seed)
+    mb = dataclasses.replace(mb, explore_step_px=explore_step(env, mb))
     learner = Learner.from_config(model, buffers, mb)
     xenv = make_explore_env(args, env)
+    step = mb.explore_step_px
     explorer = EpsilonGreedy(
-        env.num_arms, budget=mb.exploration_actions, step_px=mb.explore_step_px, seed=args.seed
+        env.num_arms, budget=mb.exploration_actions, step_px=step, seed=args.seed, frame=env.frame
     )
     if args.explore_risk is not None:  # e.g. seek the members' disagreement while exploring
         settings = dataclasses.replace(settings, risk=args.explore_risk)
         summary["explore_risk"] = args.explore_risk
-    xplanner = make_planner(args, model, env, settings, step_px=mb.explore_step_px)
+    xplanner = make_planner(args, model, env, settings, step_px=step)
     ckpt = Checkpointer(args.out / "checkpoint.pt", every=args.checkpoint_every)
     resume_at = None
     if args.resume:
@@ -588,15 +638,18 @@ def write_results(args, env, result, target, summary: dict, t0: float) -> None:
 
         write_video(args.out / "run.mp4", result.frames, fps=1.0 / env.task_spec.control_period)
     success_action = int(result.success_action.reshape(-1)[0])
+    unit = env.frame.unit  # px, or mm on a task in a camera frame
     summary.update(
-        final_error_px2=float(errors[-1]),
-        initial_error_px2=float(errors[0]),
+        {
+            f"final_error_{unit}2": float(errors[-1]),
+            f"initial_error_{unit}2": float(errors[0]),
+            f"success_{unit}2": float(env.episode_success_px2.reshape(-1)[0]),
+            f"target_floor_{unit}2": float(env.target_floor_px2.reshape(-1)[0]),
+            f"target_{unit}": target.tolist(),
+        },
         actions=len(errors) - 1,
         success=success_action >= 0,
         success_action=success_action,
-        success_px2=float(env.episode_success_px2.reshape(-1)[0]),
-        target_floor_px2=float(env.target_floor_px2.reshape(-1)[0]),
-        target_px=target.tolist(),
         seed=args.seed,
         candidates=args.candidates,
         horizon=args.horizon,

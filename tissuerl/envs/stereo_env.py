@@ -52,7 +52,7 @@ class StereoTissueEnv(TaskEnv):
       stay the simulator's ground truth.
 
     ## Reward, episode end
-    ``-error_mm2``; ``terminated`` below ``success_mm2`` (2 mm²), ``truncated`` after
+    ``-error_mm2``; ``terminated`` below ``success_mm2`` (4 mm²), ``truncated`` after
     ``max_steps``.
 
     Args:

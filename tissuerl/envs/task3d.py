@@ -26,10 +26,11 @@ class Tissue3DConfig:
     """Everything that defines the simulated 3-D task; its defaults are the task's.
 
     The paper's thresholds and steps are in pixels at its camera; here they are the same
-    sizes at the stereo camera's scale at the tissue (about 4.9 px per mm at 120 mm with the
-    default 45-degree field of view, so 50 px² is about 2 mm²): success below 2 mm² (0.7 mm
-    RMS per point), the step schedule 1 / 0.4 / 0.2 mm above 6.4 and 3 mm²
-    (:attr:`step_schedule`). The sheet slides on a wet serosa-like support (friction 0.1):
+    physical sizes, at the paper task's scale on the sheet (3.48 px per mm,
+    :mod:`tissuerl.envs.suite`): success below 4 mm² (50 px², 1 mm RMS per point), the step
+    schedule 1.5 / 0.6 / 0.3 mm (5 / 2 / 1 px) above 12 and 6 mm² (150 and 70 px²),
+    :attr:`step_schedule`. In the stereo camera (about 4.9 px per mm at 120 mm) 4 mm² is
+    about 94 px² in each view. The sheet slides on a wet serosa-like support (friction 0.1):
     a dry one's 0.3 leaves more of each move's history in the tissue.
 
     Args:
@@ -54,7 +55,7 @@ class Tissue3DConfig:
     max_step_mm: float = 2.0
     workspace_half_mm: tuple[float, float, float] = (10.0, 10.0, 3.0)
     lift_mm: float = 12.0
-    success_mm2: float = 2.0
+    success_mm2: float = 4.0
     max_steps: int = 1000
     target_settle_periods: int = 3
     target_lift_mm: tuple[float, float] | None = None
@@ -87,8 +88,8 @@ class Tissue3DConfig:
 
     @property
     def step_schedule(self) -> StepSchedule:
-        """The paper's schedule at this camera's scale: 1 / 0.4 / 0.2 mm above 6.4 / 3 mm²."""
-        return StepSchedule(thresholds_px2=(6.4, 3.0), steps_px=(1.0, 0.4, 0.2))
+        """The paper's schedule in millimetres: 1.5 / 0.6 / 0.3 mm above 12 / 6 mm²."""
+        return StepSchedule(thresholds_px2=(12.0, 6.0), steps_px=(1.5, 0.6, 0.3))
 
     @property
     def num_points(self) -> int:
