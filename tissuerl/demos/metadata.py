@@ -4,7 +4,9 @@ A demonstration is a video file (``demo.mkv``) and its sidecar (``demo.mkv.json`
 control period, image size, marker colour classes and point counts, the first frame's marker
 layout (which labels the tracks), the targets, where the frames came from and the tissuerl
 version that wrote it; from format 2 on also the video's size in bytes and a checksum of
-every frame's decoded pixels, which the loaders verify.
+every frame's decoded pixels, which the loaders verify. Format 3 is a stereo demonstration:
+both views side by side in each frame, and a ``"stereo"`` object naming the calibration
+(:class:`~tissuerl.demos.views.StereoInfo`).
 
 Every sidecar is checked against one schema (:func:`check_sidecar`) before anything else
 reads it: a JSON value that is not the expected object, a missing or unknown field, a wrong
@@ -27,15 +29,18 @@ import numpy as np
 from tissuerl.demos.schema import (
     CHECKSUM_ALGORITHM,
     FORMAT_VERSION,
+    STEREO_FORMAT_VERSION,
     SidecarFieldError,
     check_sidecar,
     no_duplicate_keys,
 )
+from tissuerl.demos.views import StereoInfo
 from tissuerl.vision.config import ColorClass, TrackerConfig
 
 __all__ = [
     "CHECKSUM_ALGORITHM",
     "FORMAT_VERSION",
+    "STEREO_FORMAT_VERSION",
     "DemoError",
     "DemoMetadata",
     "SidecarFieldError",
@@ -129,6 +134,10 @@ class DemoMetadata:
             with ``file_bytes``). None: a sidecar of format 1, written before tissuerl
             recorded checksums; its frames load unverified, with an
             :class:`UnverifiedDemoWarning`.
+        stereo: For a stereo demonstration (both views side by side in each frame, the
+            frame ``2 * view_width`` wide), the layout and the calibration
+            (:class:`~tissuerl.demos.views.StereoInfo`; sidecar format 3, with checksums);
+            None for a single view.
 
     Examples:
         >>> meta = DemoMetadata(fps=2.0, control_period=0.5, width=644, height=482,
@@ -153,6 +162,7 @@ class DemoMetadata:
     extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     file_bytes: int | None = None
     frame_checksums: tuple[str, ...] | None = dataclasses.field(default=None, repr=False)
+    stereo: StereoInfo | None = None
 
     def __post_init__(self) -> None:
         if not (self.fps > 0 and math.isfinite(self.fps)):
@@ -183,6 +193,20 @@ class DemoMetadata:
                     f"DemoMetadata has {len(sums)} frame checksums for {self.num_frames} frames"
                 )
             object.__setattr__(self, "frame_checksums", sums)
+        if self.stereo is not None:
+            if self.frame_checksums is None:
+                raise ValueError("DemoMetadata: a stereo demonstration needs frame checksums")
+            s = self.stereo
+            if (self.width, self.height) != (2 * s.view_width, s.view_height):
+                raise ValueError(
+                    f"DemoMetadata: two {s.view_width}x{s.view_height} views side by side make "
+                    f"a {2 * s.view_width}x{s.view_height} frame, not {self.width}x{self.height}"
+                )
+
+    @property
+    def is_stereo(self) -> bool:
+        """Whether the frames hold both views of a stereo camera (sidecar format 3)."""
+        return self.stereo is not None
 
     @property
     def verifiable(self) -> bool:
@@ -221,9 +245,11 @@ class DemoMetadata:
 
     # -- JSON --------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-able dictionary (the sidecar's content): format 2, or 1 without checksums."""
+        """A JSON-able dictionary (the sidecar's content): format 2, or 1 without checksums,
+        or 3 for a stereo demonstration."""
+        version = FORMAT_VERSION if self.verifiable else 1
         d = {
-            "format_version": FORMAT_VERSION if self.verifiable else 1,
+            "format_version": STEREO_FORMAT_VERSION if self.is_stereo else version,
             "fps": self.fps,
             "control_period": self.control_period,
             "width": self.width,
@@ -249,6 +275,8 @@ class DemoMetadata:
         if self.verifiable:
             d["file_bytes"] = self.file_bytes
             d["checksums"] = {"algorithm": CHECKSUM_ALGORITHM, "frames": list(self.frame_checksums)}
+        if self.is_stereo:
+            d["stereo"] = self.stereo.to_dict()
         return d
 
     def to_json(self) -> str:

@@ -3,7 +3,9 @@
 :func:`check_sidecar` turns any parsed JSON value into :class:`~tissuerl.demos.DemoMetadata`'s
 arguments or raises :class:`SidecarFieldError` naming the first field at fault: a value that
 is not the expected object, a missing or unknown field, a wrong type (a boolean is no
-number), NaN, a negative or an absurdly large number.
+number), NaN, a negative or an absurdly large number. A stereo demonstration's sidecar
+(format 3) adds a ``"stereo"`` object (:class:`~tissuerl.demos.views.StereoInfo`), checked
+here too, its calibration included.
 """
 
 from __future__ import annotations
@@ -11,18 +13,24 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from tissuerl.demos.views import LAYOUTS, StereoInfo
+from tissuerl.vision.calibration import CalibrationError, StereoCalibration
 from tissuerl.vision.config import ColorClass
 
 __all__ = [
     "CHECKSUM_ALGORITHM",
     "FORMAT_VERSION",
+    "STEREO_FORMAT_VERSION",
     "SidecarFieldError",
     "check_sidecar",
     "no_duplicate_keys",
 ]
 
-# 1: no integrity data (still read, with an UnverifiedDemoWarning). 2: file_bytes, checksums.
+# 1: no integrity data (still read, with an UnverifiedDemoWarning). 2: file_bytes, checksums
+# (what single-view recordings write). 3: format 2 plus "stereo" (stereo recordings).
 FORMAT_VERSION = 2
+STEREO_FORMAT_VERSION = 3
+_NEWEST = STEREO_FORMAT_VERSION
 CHECKSUM_ALGORITHM = "blake2b-128"
 
 
@@ -51,6 +59,7 @@ _MAX_POINTS = 1_000
 _MAX_COORD_PX = 1e6
 _MAX_AREA_PX = 1e9
 _MAX_FILE_BYTES = 1 << 50
+_MAX_COORD_MM = 1e6
 
 _FIELDS_V1 = (
     "format_version",
@@ -68,6 +77,20 @@ _FIELDS_V1 = (
     "extra",
 )
 _FIELDS = {1: _FIELDS_V1, 2: (*_FIELDS_V1, "file_bytes", "checksums")}
+_FIELDS[3] = (*_FIELDS[2], "stereo")
+_STEREO_FIELDS = (
+    "layout",
+    "view_width",
+    "view_height",
+    "calibration",
+    "calibration_file",
+    "calibration_checksum",
+    "frame",
+    "unit",
+    "task",
+    "layout_mm",
+    "targets_mm",
+)
 _CLASS_FIELDS = ("name", "num_points", "hsv_ranges", "min_area_px", "max_area_px")
 _CHECKSUM_FIELDS = ("algorithm", "frames")
 
@@ -209,11 +232,98 @@ def _extra(value: Any) -> dict[str, Any]:
     return value
 
 
+def _mm_list(value: Any, field: str, num: int | None = None) -> tuple[tuple[float, ...], ...]:
+    """A list of ``[x, y, z]`` positions in mm (``num`` of them, if given)."""
+    pts = _list(value, field, length=num, max_len=_MAX_POINTS)
+    return tuple(
+        tuple(
+            _real(x, f"{field}[{i}][{j}]", -_MAX_COORD_MM, _MAX_COORD_MM)
+            for j, x in enumerate(_list(p, f"{field}[{i}]", length=3, max_len=3))
+        )
+        for i, p in enumerate(pts)
+    )
+
+
+def _stereo(value: Any, width: int, height: int, counts: dict[str, int]) -> StereoInfo:
+    s = _object(value, "stereo", _STEREO_FIELDS)
+    if s["layout"] not in LAYOUTS:
+        raise SidecarFieldError(
+            "stereo.layout", f"this tissuerl reads {list(LAYOUTS)}, got {_show(s['layout'])}"
+        )
+    vw = _int(s["view_width"], "stereo.view_width", 1, _MAX_SIDE_PX)
+    vh = _int(s["view_height"], "stereo.view_height", 1, _MAX_SIDE_PX)
+    if (width, height) != (2 * vw, vh):
+        raise SidecarFieldError(
+            "stereo.view_width",
+            f"two {vw}x{vh} views side by side make a {2 * vw}x{vh} frame, but the sidecar's "
+            f"frames are {width}x{height}",
+        )
+    cal = None
+    if s["calibration"] is not None:
+        try:
+            cal = StereoCalibration.from_dict(s["calibration"])
+        except (CalibrationError, TypeError, ValueError) as exc:
+            raise SidecarFieldError(
+                "stereo.calibration", f"not a stereo calibration: {exc}"
+            ) from exc
+        if tuple(cal.image_size) != (vw, vh):
+            raise SidecarFieldError(
+                "stereo.calibration",
+                f"calibrated for {cal.image_size[0]}x{cal.image_size[1]} images, but the "
+                f"views are {vw}x{vh}",
+            )
+    file = (
+        None
+        if s["calibration_file"] is None
+        else _text(s["calibration_file"], "stereo.calibration_file", 1000)
+    )
+    if cal is None and file is None:
+        raise SidecarFieldError(
+            "stereo.calibration",
+            "null, and so is calibration_file: the demonstration names no "
+            "calibration (embed StereoCalibration.to_dict() or name a saved calibration file)",
+        )
+    digest = s["calibration_checksum"]
+    if not (isinstance(digest, str) and len(digest) == 32 and _is_hex(digest)):
+        raise SidecarFieldError(
+            "stereo.calibration_checksum", f"expected 32 lowercase hex digits, got {_show(digest)}"
+        )
+    for key, want in (("frame", "camera"), ("unit", "mm")):
+        if s[key] != want:
+            raise SidecarFieldError(f"stereo.{key}", f"expected {want!r}, got {_show(s[key])}")
+    task = None if s["task"] is None else _text(s["task"], "stereo.task", 64)
+    layout = s["layout_mm"]
+    if not isinstance(layout, dict):
+        raise SidecarFieldError("stereo.layout_mm", f"expected a JSON object, got {_show(layout)}")
+    for name in layout:
+        if name not in counts:
+            raise SidecarFieldError(f"stereo.layout_mm.{name}", f"no colour class {name!r}")
+    try:
+        return StereoInfo(
+            view_width=vw,
+            view_height=vh,
+            calibration=cal,
+            calibration_file=file,
+            calibration_checksum=digest,
+            layout=s["layout"],
+            task=task,
+            layout_mm={
+                n: _mm_list(p, f"stereo.layout_mm.{n}", counts[n]) for n, p in layout.items()
+            },
+            targets_mm=None
+            if s["targets_mm"] is None
+            else _mm_list(s["targets_mm"], "stereo.targets_mm"),
+        )
+    except ValueError as exc:  # the checksum of the embedded calibration
+        raise SidecarFieldError("stereo.calibration", str(exc)) from exc
+
+
 def check_sidecar(d: Any) -> dict[str, Any]:
     """Checks a parsed sidecar against the schema; returns :class:`DemoMetadata`'s arguments.
 
     Every field is required (``targets`` may be null); format 2 adds ``file_bytes`` and
-    ``checksums``; nothing else is allowed at the top level or in a colour class.
+    ``checksums``, format 3 (stereo) ``stereo``; nothing else is allowed at the top level,
+    in a colour class or in ``stereo``.
 
     Args:
         d: The sidecar's parsed JSON (any value).
@@ -229,10 +339,10 @@ def check_sidecar(d: Any) -> dict[str, Any]:
     if "format_version" not in d:
         raise SidecarFieldError("format_version", "missing")
     version = _int(d["format_version"], "format_version", 1, 1 << 31)
-    if version > FORMAT_VERSION:
+    if version > _NEWEST:
         raise SidecarFieldError(
             "format_version",
-            f"{version} is newer than this tissuerl reads ({FORMAT_VERSION}); upgrade tissuerl",
+            f"{version} is newer than this tissuerl reads ({_NEWEST}); upgrade tissuerl",
         )
     _object(d, "", _FIELDS[version])
     classes = tuple(
@@ -266,6 +376,8 @@ def check_sidecar(d: Any) -> dict[str, Any]:
     if version >= 2:
         args["file_bytes"] = _int(d["file_bytes"], "file_bytes", 1, _MAX_FILE_BYTES)
         args["frame_checksums"] = _checksums(d["checksums"], num_frames)
+    if version >= 3:
+        args["stereo"] = _stereo(d["stereo"], args["width"], args["height"], counts)
     return args
 
 

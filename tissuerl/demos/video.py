@@ -35,6 +35,7 @@ from tissuerl.demos.metadata import (
     frame_checksum,
     sidecar_path,
 )
+from tissuerl.demos.views import StereoInfo
 from tissuerl.vision.config import ColorClass
 from tissuerl.vision.segmentation import check_frame
 from tissuerl.vision.sources import FrameSource
@@ -65,6 +66,8 @@ class DemoRecorder:
         targets: Desired tissue-point positions ``[P, 2]``, pixels.
         source: Where the frames come from (``"scripted-sim"``, ``"teleop-sim"``, ``"camera"``).
         extra: Free-form JSON-able details for the sidecar.
+        stereo: For a stereo demonstration, its layout and calibration: every frame must
+            then be both views side by side (``join_views``), ``2 * view_width`` wide.
 
     Examples:
         >>> with DemoRecorder("demo.mkv", fps=2.0, control_period=0.5,  # doctest: +SKIP
@@ -85,6 +88,7 @@ class DemoRecorder:
         targets: Any = None,
         source: str = "unknown",
         extra: Mapping[str, Any] | None = None,
+        stereo: StereoInfo | None = None,
     ) -> None:
         self.path = Path(path)
         if self.path.suffix.lower() != DEFAULT_SUFFIX:
@@ -102,6 +106,7 @@ class DemoRecorder:
         )
         # Validates fps against the control period before anything is written.
         DemoMetadata(width=1, height=1, num_frames=0, **self._meta_args).frames_per_period()
+        self._stereo = stereo
         # In a hidden folder beside the target, so that a glob for *.mkv (or a killed
         # process) never offers a half-written video as a demonstration.
         self._partial = self.path.parent / ".recording" / self.path.name
@@ -115,6 +120,14 @@ class DemoRecorder:
         """Appends one HxWx3 uint8 RGB frame (all frames must have the first one's size)."""
         frame = check_frame(frame)
         size = (frame.shape[1], frame.shape[0])
+        if self._stereo is not None:
+            want = (2 * self._stereo.view_width, self._stereo.view_height)
+            if size != want:
+                raise ValueError(
+                    f"a stereo frame holds both {self._stereo.view_width}x"
+                    f"{self._stereo.view_height} views side by side ({want[0]}x{want[1]}), "
+                    f"got {size[0]}x{size[1]} (join_views(left, right) makes one)"
+                )
         if self._writer is None:
             self._partial.parent.mkdir(parents=True, exist_ok=True)
             fourcc = cv2.VideoWriter_fourcc(*_FOURCC)
@@ -148,6 +161,7 @@ class DemoRecorder:
             num_frames=self.frames_written,
             file_bytes=self._partial.stat().st_size,
             frame_checksums=tuple(self._checksums),
+            stereo=self._stereo,
             **self._meta_args,
         )
         try:
