@@ -14,6 +14,11 @@ the learner sees only the video. Here:
   occluded or possibly swapped marker; ROS 1 bags (:class:`BagDemonstration`) load the same.
 - :func:`demo_homography`: for demonstrations recorded by another camera, the homography of
   the tissue plane into this camera's images (``load_demonstrations(..., homography=H)``).
+- Stereo demonstrations of the 3-D task: :func:`record_stereo_demos` /
+  :class:`StereoDemonstrator` record both views side by side in one FFV1 video
+  (:func:`join_views`) with a sidecar naming the stereo calibration (:class:`StereoInfo`);
+  :func:`load_stereo_demonstrations` tracks them in 3-D and stores camera-frame transitions
+  (``tissue_mm``, ``robot_mm``, ``action`` in mm) in a ``MixedReplayBuffer(frame=CAMERA)``.
 
 Names load from their submodules on first use, so ``import tissuerl.demos`` stays light and
 loading demonstrations does not build a simulator or open a window.
@@ -44,6 +49,9 @@ __all__ = [
     "ScriptedRecording",
     "SimCamera",
     "SimDriver",
+    "StereoDemonstrator",
+    "StereoInfo",
+    "StereoRecording",
     "TeleopSession",
     "UnverifiedDemoWarning",
     "demo_homography",
@@ -51,11 +59,15 @@ __all__ = [
     "error_over_time",
     "frame_checksum",
     "homography_error",
+    "join_views",
     "load_demonstrations",
+    "load_stereo_demonstrations",
     "plot_error",
     "record_scripted_demos",
     "record_source",
+    "record_stereo_demos",
     "sidecar_path",
+    "split_views",
     "spread_goals",
     "write_bag",
     "write_sidecar_for_bag",
@@ -77,6 +89,9 @@ _WHERE = {
     "ScriptedRecording": "scripted",
     "SimCamera": "simdrive",
     "SimDriver": "simdrive",
+    "StereoDemonstrator": "stereo",
+    "StereoInfo": "views",
+    "StereoRecording": "stereo",
     "TeleopSession": "teleop",
     "UnverifiedDemoWarning": "metadata",
     "frame_checksum": "metadata",
@@ -84,11 +99,15 @@ _WHERE = {
     "demo_to_bag": "rosbag",
     "error_over_time": "inspect",
     "homography_error": "reframe",
+    "join_views": "views",
     "load_demonstrations": "loading",
+    "load_stereo_demonstrations": "stereo_loading",
     "plot_error": "inspect",
     "record_scripted_demos": "scripted",
     "record_source": "video",
+    "record_stereo_demos": "stereo",
     "sidecar_path": "metadata",
+    "split_views": "views",
     "spread_goals": "operator",
     "write_bag": "rosbag",
     "write_sidecar_for_bag": "rosbag",

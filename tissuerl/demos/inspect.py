@@ -1,4 +1,4 @@
-"""Looking at a demonstration: frames, duration, and the error over time as a plot."""
+"""Looking at a demonstration: frames, duration, and the error over time (a plot in 2-D)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import numpy as np
 from tissuerl.costs import SUCCESS_PX2
 from tissuerl.demos.loading import _open, track_demonstration
 from tissuerl.demos.metadata import DemoError, DemoMetadata
+from tissuerl.demos.stereo_loading import open_stereo, track_stereo_demonstration
 
-__all__ = ["ErrorCurve", "error_over_time", "plot_error"]
+__all__ = ["ErrorCurve", "error_over_time", "plot_error", "stereo_error_over_time"]
 
 
 @dataclasses.dataclass
@@ -72,3 +73,28 @@ def plot_error(
     fig.savefig(out)
     plt.close(fig)
     return curve
+
+
+def stereo_error_over_time(
+    path: str | Path, *, tissue_class: str = "tissue"
+) -> tuple[np.ndarray, np.ndarray, DemoMetadata]:
+    """Tracks a stereo demonstration and measures its error against its targets.
+
+    Returns:
+        ``(time_s, error_mm2, metadata)``: per control period the time from the first frame,
+        seconds, and the total error of the triangulated tissue points against the sidecar's
+        ``stereo.targets_mm``, mm² (NaN where a point was not triangulated).
+
+    Raises:
+        DemoError: as :func:`~tissuerl.demos.stereo_loading.open_stereo`, or the sidecar
+            has no targets.
+    """
+    path = Path(path)
+    meta, cal, frames = open_stereo(path)
+    if meta.stereo.targets_mm is None:
+        raise DemoError(path, "the sidecar has no stereo.targets_mm, so there is no error")
+    positions, _ = track_stereo_demonstration(frames, meta, cal, path=path)
+    k = meta.frames_per_period()
+    tissue = positions[tissue_class][::k]
+    err = ((tissue - np.asarray(meta.stereo.targets_mm)) ** 2).sum(axis=(-2, -1))
+    return np.arange(len(err)) * meta.control_period, err, meta

@@ -211,6 +211,12 @@ def _open(path: Path) -> tuple[DemoMetadata, Iterator[np.ndarray]]:
         from tissuerl.demos.video import Demonstration
 
         demo = Demonstration(path)
+        if demo.metadata.is_stereo:
+            raise DemoError(
+                path,
+                "a stereo demonstration (both views side by side, positions in mm): load it "
+                "with load_stereo_demonstrations",
+            )
         demo.check()  # size and frame rate against the sidecar, before anything else
     return demo.metadata, demo.frames()
 
@@ -258,7 +264,9 @@ def load_demonstrations(
 
     Raises:
         DemoError: a file is missing, unreadable, truncated, shorter than two control periods,
-            or disagrees with its sidecar; the message names the file and the problem.
+            disagrees with its sidecar, or is a stereo demonstration (load those with
+            :func:`~tissuerl.demos.load_stereo_demonstrations`); the message names the file
+            and the problem.
         ValueError: no file is given, or ``homography`` is not a finite ``[3, 3]`` array.
 
     Examples:
