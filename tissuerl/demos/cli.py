@@ -3,6 +3,7 @@
 Examples::
 
     tissuerl-demo record demos --num 3 --seed 0       # three scripted demonstrations
+    tissuerl-demo record demos3d --task tissue3d      # stereo: both views in one video
     tissuerl-demo teleop demos/mine.mkv --seed 1       # drive with WASD / arrows, Q to stop
     tissuerl-demo inspect demos/demo_000.mkv --plot demo_000_error.png
     tissuerl-demo load demos/*.mkv                     # transitions kept and dropped
@@ -23,12 +24,31 @@ from typing import Any
 __all__ = ["main"]
 
 
+def _is_stereo_task(name: str) -> bool:
+    from tissuerl.envs import task_entry
+
+    frame = getattr(task_entry(name).demo_config(), "frame", None)
+    return getattr(frame, "name", "image") == "camera"
+
+
 def _record(args: argparse.Namespace) -> int:
     from tissuerl.demos.scripted import record_scripted_demos
 
     t0 = time.perf_counter()
     from tissuerl.envs import task_entry
 
+    if _is_stereo_task(args.task):
+        from tissuerl.demos.stereo import record_stereo_demos
+
+        recs = record_stereo_demos(
+            args.task,
+            seeds=range(args.seed, args.seed + args.num),
+            out_dir=args.out_dir,
+            max_actions=args.max_actions,
+            verbose=True,
+        )
+        print(f"recorded {len(recs)} stereo demonstrations in {time.perf_counter() - t0:.1f} s")
+        return 0
     paths = record_scripted_demos(
         args.out_dir,
         num_demos=args.num,
@@ -90,8 +110,41 @@ def _fail(message: str, status: int = 2) -> int:
     return status
 
 
+def _sidecar_of(path: Path):
+    from tissuerl.demos.metadata import DemoMetadata, sidecar_path
+
+    return DemoMetadata.read(sidecar_path(path), video=path)
+
+
+def _inspect_stereo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from tissuerl.demos.inspect import stereo_error_over_time
+
+    time_s, err, m = stereo_error_over_time(args.path)
+    s = m.stereo
+    print(f"{args.path}")
+    print(f"  source {m.source}, tissuerl {m.tissuerl_version}, codec {m.codec}")
+    print(f"  {m.num_frames} frames, {m.width}x{m.height}, {m.fps:g} fps, {m.duration_s:.1f} s")
+    print(f"  control period {m.control_period:g} s ({m.frames_per_period()} frames)")
+    print("  classes: " + ", ".join(f"{c.name} x{c.num_points}" for c in m.classes))
+    for line in s.summary().splitlines():
+        print(f"  {line}")
+    if len(err):
+        print(
+            f"  error: start {err[0]:.2f} mm^2, end {err[-1]:.2f} mm^2, "
+            f"min {np.nanmin(err):.2f} mm^2 (tracked, {len(time_s)} control periods)"
+        )
+    return 0
+
+
 def _inspect(args: argparse.Namespace) -> int:
     from tissuerl.demos.inspect import error_over_time, plot_error
+
+    if args.path.is_file() and _sidecar_of(args.path).is_stereo:
+        if args.plot:
+            return _fail("--plot is for single-view demonstrations; this one is stereo")
+        return _inspect_stereo(args)
 
     curve = plot_error(args.path, args.plot) if args.plot else error_over_time(args.path)
     m = curve.metadata
@@ -110,6 +163,14 @@ def _inspect(args: argparse.Namespace) -> int:
 def _load(args: argparse.Namespace) -> int:
     from tissuerl.demos.loading import load_demonstrations
 
+    stereo = [p.is_file() and p.suffix != ".bag" and _sidecar_of(p).is_stereo for p in args.paths]
+    if any(stereo):
+        if not all(stereo):
+            return _fail("load stereo and single-view demonstrations separately")
+        from tissuerl.demos.stereo_loading import load_stereo_demonstrations
+
+        load_stereo_demonstrations(args.paths, control_period=args.control_period)
+        return 0
     load_demonstrations(args.paths, control_period=args.control_period, progress=True)
     return 0
 
@@ -129,8 +190,16 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("out_dir", type=Path)
     r.add_argument("--num", type=int, default=3, help="number of demonstrations")
     r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--task", default="paper", help="registered task (its demonstrations' tissue)")
+    r.add_argument(
+        "--task",
+        default="paper",
+        help="registered task (its demonstrations' tissue); a stereo task (tissue3d) records "
+        "both views side by side",
+    )
     r.add_argument("--frames-per-period", type=int, default=1, help="video frames per 0.5 s")
+    r.add_argument(
+        "--max-actions", type=int, default=60, help="stereo tasks: most actions per demonstration"
+    )
     r.add_argument(
         "--full-render", action="store_true", help="render exactly like TissueEnv (slower)"
     )
