@@ -275,3 +275,27 @@ def test_the_command_line_records_a_stereo_task(tmp_path, capsys):
     m = Demonstration(out / "stereo_000.mkv").metadata
     assert m.is_stereo and m.num_frames == 3 and (out / CALIBRATION_FILE).is_file()
     assert torch.as_tensor(m.stereo.targets_mm).shape == (4, 3)
+
+
+def test_a_marker_hidden_in_one_view_drops_the_transitions_over_it(recording, tmp_path):
+    from tissuerl.vision import project
+
+    cal = recording.demonstration.metadata.stereo.calibration
+    hidden = 5
+    u, v = project(cal, recording.truth["tissue_mm"][hidden, :1].numpy(), "right")[0]
+
+    def cover(frame, w):
+        frame = frame.copy()
+        if cover.index == hidden:  # a black patch over tissue point 0 in the right view
+            r, c = int(round(v)), w + int(round(u))
+            frame[r - 15 : r + 16, c - 15 : c + 16] = 0
+        cover.index += 1
+        return frame
+
+    cover.index = 0
+    path = _rewrite(recording.demonstration.path, tmp_path / "hidden.mkv", cover)
+    summary = _load(path)
+    assert summary.dropped == {"untriangulated": 2} and summary.kept == ACTIONS - 2
+    truth = recording.truth[[i for i in range(ACTIONS) if i not in (hidden - 1, hidden)]]
+    err = (summary.transitions["tissue_mm"] - truth["tissue_mm"]).norm(dim=-1)
+    assert err.mean() < 0.3

@@ -40,7 +40,9 @@ class FileSummary:
         kept: Transitions kept.
         dropped: Dropped transitions by reason: ``"lost"`` (the tracker lost a marker: not
             seen for ``max_misses`` frames), ``"occluded"`` (a marker not detected in a frame
-            the transition spans), ``"swap"`` (labels may have changed hands).
+            the transition spans), ``"swap"`` (labels may have changed hands); for stereo
+            demonstrations ``"untriangulated"`` (a marker not triangulated in a frame the
+            transition spans) instead of ``"occluded"``.
     """
 
     path: Path
@@ -57,7 +59,8 @@ class DemoSummary:
     Attributes:
         files: Per-file summaries, in the order given.
         transitions: All kept transitions, ``[N]`` (``tissue_px`` ``[N, P, 2]``, ``robot_px``
-            ``[N, A, 2]``, ``action`` ``[N, A, 2]``, ``("next", ...)``), float32 pixels.
+            ``[N, A, 2]``, ``action`` ``[N, A, 2]``, ``("next", ...)``), float32 pixels; from
+            stereo demonstrations ``tissue_mm``, ``robot_mm``, ``action`` ``[N, ., 3]``, mm.
         buffer: The buffer that was extended, or None.
     """
 
