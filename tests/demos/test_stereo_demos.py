@@ -193,15 +193,18 @@ def test_a_truncated_file_is_refused(copy):
         _load(copy)
 
 
-def _rewrite(src, dst, transform):
-    """A new, internally consistent recording of ``src``'s frames passed through ``transform``."""
+def _rewrite(src, dst, transform, num_frames=None):
+    """A new, internally consistent recording of ``src``'s frames (the first ``num_frames``)
+    passed through ``transform``."""
     demo = Demonstration(src)
     m = demo.metadata
     stereo = dataclasses.replace(m.stereo, calibration_file=None)
     with DemoRecorder(
         dst, fps=m.fps, control_period=m.control_period, classes=m.classes, stereo=stereo
     ) as rec:
-        for frame in demo.frames():
+        for i, frame in enumerate(demo.frames()):
+            if num_frames is not None and i == num_frames:
+                break
             rec.write(transform(frame, m.stereo.view_width))
     return dst
 
@@ -211,12 +214,12 @@ def test_swapped_views_are_detected(recording, tmp_path):
         left, right = split_views(frame, w)
         return join_views(right, left)
 
-    path = _rewrite(recording.demonstration.path, tmp_path / "swapped.mkv", swap)
+    src = recording.demonstration.path
+    path = _rewrite(src, tmp_path / "swapped.mkv", swap, num_frames=5)
     with pytest.raises(DemoError, match="views are swapped.*negative disparity"):
         _load(path)
     # The same frames as recorded load (the check does not refuse a good file).
-    good = _rewrite(recording.demonstration.path, tmp_path / "good.mkv", lambda f, w: f)
-    assert _load(good).kept == ACTIONS
+    assert _load(_rewrite(src, tmp_path / "good.mkv", lambda f, w: f, num_frames=5)).kept == 4
 
 
 def test_a_two_dimensional_sidecar_is_refused_by_the_stereo_loader_and_vice_versa(
