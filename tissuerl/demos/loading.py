@@ -40,7 +40,9 @@ class FileSummary:
         kept: Transitions kept.
         dropped: Dropped transitions by reason: ``"lost"`` (the tracker lost a marker: not
             seen for ``max_misses`` frames), ``"occluded"`` (a marker not detected in a frame
-            the transition spans), ``"swap"`` (labels may have changed hands).
+            the transition spans), ``"swap"`` (labels may have changed hands); for stereo
+            demonstrations ``"untriangulated"`` (a marker not triangulated in a frame the
+            transition spans) instead of ``"occluded"``.
     """
 
     path: Path
@@ -57,7 +59,8 @@ class DemoSummary:
     Attributes:
         files: Per-file summaries, in the order given.
         transitions: All kept transitions, ``[N]`` (``tissue_px`` ``[N, P, 2]``, ``robot_px``
-            ``[N, A, 2]``, ``action`` ``[N, A, 2]``, ``("next", ...)``), float32 pixels.
+            ``[N, A, 2]``, ``action`` ``[N, A, 2]``, ``("next", ...)``), float32 pixels; from
+            stereo demonstrations ``tissue_mm``, ``robot_mm``, ``action`` ``[N, ., 3]``, mm.
         buffer: The buffer that was extended, or None.
     """
 
@@ -211,6 +214,12 @@ def _open(path: Path) -> tuple[DemoMetadata, Iterator[np.ndarray]]:
         from tissuerl.demos.video import Demonstration
 
         demo = Demonstration(path)
+        if demo.metadata.is_stereo:
+            raise DemoError(
+                path,
+                "a stereo demonstration (both views side by side, positions in mm): load it "
+                "with load_stereo_demonstrations",
+            )
         demo.check()  # size and frame rate against the sidecar, before anything else
     return demo.metadata, demo.frames()
 
@@ -258,7 +267,9 @@ def load_demonstrations(
 
     Raises:
         DemoError: a file is missing, unreadable, truncated, shorter than two control periods,
-            or disagrees with its sidecar; the message names the file and the problem.
+            disagrees with its sidecar, or is a stereo demonstration (load those with
+            :func:`~tissuerl.demos.load_stereo_demonstrations`); the message names the file
+            and the problem.
         ValueError: no file is given, or ``homography`` is not a finite ``[3, 3]`` array.
 
     Examples:
