@@ -156,7 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--candidates", type=int, default=PlannerSettings.num_candidates, help="MPC candidates N"
     )
     p.add_argument("--horizon", type=int, default=PlannerSettings.horizon, help="MPC horizon H")
-    p.add_argument("--step", default="variable", help="'variable', 'robot' (8/4 px) or pixels")
+    p.add_argument(
+        "--step",
+        default="variable",
+        help="'variable' (the task's schedule: the paper's 5/2/1 px; a 3-D task's in mm), "
+        "'robot' (8/4 px) or a fixed step in the task's unit",
+    )
     p.add_argument(
         "--members",
         type=int,
@@ -242,11 +247,14 @@ def parse_target(text: str, num_points: int, dim: int = 2) -> torch.Tensor:
 
 
 def task_step(args, env):
-    """``--step``, or the task's own schedule (the paper's in pixels; a 3-D task's in mm)."""
+    """``--step``; ``variable`` is the task's own schedule (the paper's 5 / 2 / 1 px, or a
+    3-D task's in mm)."""
     from tissuerl.planners import parse_step
 
-    step = parse_step(args.step)
-    return env.task_spec.step_schedule if args.step is None else step
+    schedule = env.task_spec.step_schedule
+    if schedule is not None and args.step in (None, "variable"):
+        return schedule
+    return parse_step(args.step)
 
 
 def explore_step(env, mb) -> float:
@@ -262,6 +270,9 @@ def load_demos(args, env, learner, summary: dict) -> None:
     from tissuerl.training.builders import demo_files
 
     period = env.task_spec.control_period
+    if env.frame.dim == 3:  # stereo videos: both views in one file, the calibration named
+        load_stereo_demos(args, learner, summary)
+        return
     if args.demos is not None:
         paths = demo_files(args.demos)
     elif args.backend == "ros":  # recorded on the robot, through its camera topic
@@ -286,6 +297,25 @@ def load_demos(args, env, learner, summary: dict) -> None:
         summary["demo_homography"] = homography.round(9).tolist()
     loaded = demos.load_demonstrations(
         paths, buffer=learner.buffers.demos, control_period=period, homography=homography
+    )
+    print(f"demonstrations: {loaded}", file=sys.stderr)
+    summary["demo_transitions"] = len(learner.buffers.demos)
+
+
+def load_stereo_demos(args, learner, summary: dict) -> None:
+    """The 3-D task's demonstrations: ``--demos`` stereo videos, or the servo's, recorded."""
+    from tissuerl import demos
+    from tissuerl.training.builders import demo_files
+
+    if args.demos is not None:
+        paths = demo_files(args.demos)
+    else:
+        first = 6000 + 10 * args.seed  # demonstrations' own seeds, apart from the targets'
+        seeds = range(first, first + args.num_demos)
+        recorded = demos.record_stereo_demos(args.task, seeds, args.out / "demos")
+        paths = [r.demonstration.path for r in recorded]
+    loaded = demos.load_stereo_demonstrations(
+        paths, buffer=learner.buffers, progress=not args.no_progress, verbose=False
     )
     print(f"demonstrations: {loaded}", file=sys.stderr)
     summary["demo_transitions"] = len(learner.buffers.demos)

@@ -1,9 +1,10 @@
-"""Learning check (issue 16): LfD from three demonstrations on the 3-D task.
+"""Learning check (issue 16): LfD from three stereo demonstration videos on the 3-D task.
 
-Three demonstrations by the model-free servo (seeds 6000-6002), the camera frame's model
-pretrained on them, then MPC learning online: at least 8 of 10 targets (the tests' seeds from
-400, which no tuning used) reach the task's 4 mm² within 150 actions. The Jacobian servo on
-the same targets is printed beside it.
+Three demonstrations by the model-free servo (seeds 6000-6002), recorded as stereo videos
+(both views in one lossless file, the sidecar naming the calibration) and tracked back into
+millimetres; the camera frame's model pretrained on them, then MPC learning online: at least
+8 of 10 targets (the tests' seeds from 400) reach the task's 4 mm² within 150 actions. The
+Jacobian servo on the same targets is printed beside it.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import pytest
 import torch
 
 import tissuerl
-from tissuerl.data import MixedReplayBuffer
+from tissuerl.demos import load_stereo_demonstrations, record_stereo_demos
 from tissuerl.planners import JacobianServo, RandomShooting
 from tissuerl.training import Learner, control
 from tissuerl.training.builders import make_learner_parts
@@ -28,29 +29,14 @@ def servo(env) -> JacobianServo:
     )
 
 
-def record_demos(env, buffers: MixedReplayBuffer, seeds, max_actions: int = 60) -> int:
-    """The servo's transitions on the simulator, into the demonstration buffer."""
-    count = 0
-    for seed in seeds:
-        env.set_seed(seed)
-        expert = servo(env)
-        obs = env.reset()
-        for _ in range(max_actions):
-            obs.set("action", expert(obs.clone())["action"])
-            out = env.step(obs)
-            buffers.extend_demos(out)
-            count += 1
-            obs = out["next"].exclude("reward", "done", "terminated", "truncated")
-            if float(obs["error_mm2"]) < 1.0:
-                break
-    return count
-
-
-def test_lfd_from_three_demonstrations_reaches_eight_of_ten_3d_targets():
+def test_lfd_from_three_stereo_videos_reaches_eight_of_ten_3d_targets(tmp_path):
     torch.manual_seed(0)
+    recordings = record_stereo_demos("tissue3d", (6000, 6001, 6002), tmp_path / "demos")
     env = tissuerl.make("tissue3d", seed=0)
     model, buffers = make_learner_parts(4, 2, seed=0, capacity=10_000, frame=env.frame)
-    assert record_demos(env, buffers, (6000, 6001, 6002)) > 60
+    paths = [r.demonstration.path for r in recordings]
+    loaded = load_stereo_demonstrations(paths, buffer=buffers, progress=False, verbose=False)
+    assert loaded.kept > 60 and len(buffers.demos) == loaded.kept
     learner = Learner(model, buffers)
     learner.pretrain(1000)
     reached, servo_reached = 0, 0

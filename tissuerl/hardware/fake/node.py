@@ -268,15 +268,21 @@ def make_world(kind: str = "kinematic", render: str = "raster", task: str = "pap
         task: the registered task whose tissue the sim world simulates (``tissuerl.make``).
 
     Raises:
-        ValueError: for another ``kind``.
+        ValueError: for another ``kind``, or a task the sim world cannot simulate.
     """
     if kind == "kinematic":
         return FakeWorld()
     if kind == "sim":
-        from tissuerl.envs import task_entry
+        from tissuerl.envs import TissueConfig, task_entry
         from tissuerl.hardware.fake.sim_world import SimWorld
 
-        return SimWorld(task_entry(task).config, render=render)
+        config = task_entry(task).config
+        if not isinstance(config, TissueConfig):  # e.g. the 3-D task: a stereo camera, mm
+            raise ValueError(
+                f"the fake Raven's sim world simulates the planar tissue tasks; {task!r} is a "
+                f"{type(config).__name__} (3-D servoing on the fake Raven is not built yet)"
+            )
+        return SimWorld(config, render=render)
     raise ValueError(f"unknown world {kind!r}: choose 'kinematic' or 'sim'")
 
 
