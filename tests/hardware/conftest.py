@@ -51,7 +51,10 @@ def _rospy_available() -> bool:
 
 @pytest.fixture(scope="session")
 def ros_master(tmp_path_factory: pytest.TempPathFactory):
-    """A rosmaster on 127.0.0.1 for the whole session; yields its URI and sets the environment."""
+    """A rosmaster on 127.0.0.1 for the whole session; yields its URI and sets the environment.
+
+    Each pytest-xdist worker is a session of its own, so two workers run two masters on two
+    free ports, each with its own fake Ravens (all named ``r2_control``) that never meet."""
     if not _rospy_available():
         pytest.skip("needs Debian's ROS 1 packages (python3-rospy, python3-rosmaster)")
     home = tmp_path_factory.mktemp("ros_home")
