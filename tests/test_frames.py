@@ -173,3 +173,22 @@ def test_an_image_frame_model_refuses_camera_observations():
     )
     with pytest.raises(KeyError, match="tissue_px"):
         model(td)
+
+
+def test_a_copied_model_keeps_the_fast_image_planner():
+    """A learner deep-copied per episode (LfD, the bench) keeps its frame's identity, so the
+    planner over the copy draws the very plans of the planner over the original."""
+    import copy
+    import pickle
+
+    assert copy.deepcopy(IMAGE) is IMAGE and pickle.loads(pickle.dumps(CAMERA)) is CAMERA
+    model = TissueDynamics(4, 2, seed=0)
+    env = KinematicEnv(seed=0)
+    obs = env.reset()
+    plans = []
+    for m in (model, copy.deepcopy(model)):
+        planner = RandomShooting(m, num_candidates=500, horizon=3, seed=0)
+        assert planner.frame is IMAGE
+        planner(obs.clone())
+        plans.append(planner.last_moves)
+    assert torch.equal(*plans)

@@ -53,6 +53,19 @@ class Frame:
         if self.move_names[0] != "stop" or any(self.moves[0]):
             raise ValueError(f"Frame {self.name!r}: move 0 must be 'stop', a zero displacement")
 
+    # A built-in frame stays itself through copies and pickles (a learner deep-copied per
+    # episode, a Ray task's arguments): planners pick their fast path by ``frame is IMAGE``.
+    def __copy__(self) -> Frame:
+        return self
+
+    def __deepcopy__(self, memo: dict) -> Frame:
+        return self
+
+    def __reduce__(self):
+        if FRAMES.get(self.name) == self:
+            return (frame_named, (self.name,))
+        return super().__reduce__()
+
     @property
     def tissue_key(self) -> str:
         """Key of the tissue points' positions, ``[*B, P, dim]``."""
