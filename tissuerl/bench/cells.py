@@ -7,6 +7,10 @@ run. :data:`MODES` holds the built-in ones (``"none"``, ``"lfd"``, ``"rl"``, ``"
 ``"sac"``, registered by :mod:`tissuerl.bench.sac`);
 :func:`register_mode` adds a user's. :func:`run_cell` runs a cell in the calling process;
 the runner calls it inside a Ray task.
+
+Every piece works in the task's frame (``env.frame``): a 3-D task seen by a stereo camera plans,
+learns and reports in millimetres (errors in mm², keys ``final_error_mm2`` and so on, and
+``"unit": "mm"`` in its records), the paper's tasks in pixels as before.
 """
 
 from __future__ import annotations
@@ -20,10 +24,11 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-from tissuerl.bench.study import Cell, Method
+from tissuerl.bench.study import Cell, Method, StudyConfigError
 
 __all__ = [
     "MODES",
+    "demo_transitions",
     "episode_seeds",
     "evaluate_controller",
     "make_method_planner",
@@ -41,9 +46,10 @@ def episode_seeds(task: str, first: int, count: int) -> list[int]:
     import tissuerl
 
     seeds, env = [], tissuerl.make(task, obs_source="state")
+    error_key = env.frame.error_key  # error_px2, or error_mm2 in a camera frame
     for seed in range(first, first + 10 * count + 50):
         env.set_seed(seed)
-        if float(env.reset()["error_px2"]) >= float(env.episode_success_px2):
+        if float(env.reset()[error_key]) >= float(env.episode_success_px2):
             seeds.append(seed)
         if len(seeds) == count:
             break
@@ -54,10 +60,14 @@ def episode_seeds(task: str, first: int, count: int) -> list[int]:
 
 
 def make_method_planner(method: Method, model, env, seed: int, step="variable"):
-    """``method``'s planner with its MPC settings, the env's bound and workspace, and its
-    occlusion cost from the env's view of the instruments."""
+    """``method``'s planner with its MPC settings, the env's bound, workspace and frame, and its
+    occlusion cost from the env's view of the instruments.
+
+    ``step="variable"`` is the task's own schedule where its spec has one (a 3-D task's 1.5 /
+    0.6 / 0.3 mm), else the paper's 5 / 2 / 1 px (:func:`tissuerl.training.builders.task_step`).
+    """
     from tissuerl.planners import OcclusionCost
-    from tissuerl.training.builders import make_planner, parse_step
+    from tissuerl.training.builders import make_planner, planner_frame, task_step
 
     occlusion = None
     if method.occlusion > 0:
@@ -65,9 +75,18 @@ def make_method_planner(method: Method, model, env, seed: int, step="variable"):
     return make_planner(
         method.planner, model, workspace_px=env.workspace_px, seed=seed,
         num_candidates=method.candidates, horizon=method.horizon,
-        step_px=parse_step(step), max_step_px=env.task_spec.max_step_px, risk=method.risk,
-        state_cost=occlusion,
+        step_px=task_step(env, step), max_step_px=env.task_spec.max_step_px, risk=method.risk,
+        state_cost=occlusion, frame=planner_frame(env),
     )  # fmt: skip
+
+
+def one_thread(task: str) -> dict:
+    """The env option that keeps a batched env on one thread, where the task's backend has
+    one (a cell has one CPU; the runner parallelises over cells): ``{"num_threads": 1}`` on
+    the 2-D MuJoCo backend, nothing on the stereo one, which steps its tissues in turn."""
+    from tissuerl.envs import task_entry
+
+    return {"num_threads": 1} if task_entry(task).takes("num_threads") else {}
 
 
 def method_members(method: Method) -> int:
@@ -85,18 +104,22 @@ def evaluate_controller(
     Returns:
         Per episode: ``success_action`` (-1: never), ``final_error_px2``, ``threshold_px2``
         (the episode's success threshold), ``floor_px2`` and ``errors`` (the error before
-        the first action and after each, px²); on a task observed through vision, also
-        ``tracking``: what vision hid and swapped against the ground truth
+        the first action and after each, px²); on a task in another frame, the same in its
+        unit, named after it (``final_error_mm2``, ``threshold_mm2``, ``floor_mm2``, errors
+        in mm²), and ``unit`` (``"mm"``; absent: pixels). On a task observed through vision,
+        also ``tracking``: what vision hid and swapped against the ground truth
         (:meth:`tissuerl.vision.TrackingAudit.summary`).
     """
     import tissuerl
     from tissuerl.training import control
-    from tissuerl.training.loops import episode_threshold
+    from tissuerl.training.loops import episode_threshold, frame_of
     from tissuerl.vision import TrackingAudit
 
     env = tissuerl.make(task)
+    unit = frame_of(env).unit
     audited = env.obs_source == "vision" and hasattr(env, "true_tissue_px")
-    out = {k: [] for k in ("success_action", "final_error_px2", "threshold_px2", "floor_px2")}
+    final, threshold, floor = (f"{name}_{unit}2" for name in ("final_error", "threshold", "floor"))
+    out = {k: [] for k in ("success_action", final, threshold, floor)}
     out["errors"] = []
     if audited:
         out["tracking"] = []
@@ -111,13 +134,36 @@ def evaluate_controller(
         if audit is not None:
             out["tracking"].append(audit.summary())
         out["success_action"].append(int(r.success_action))
-        out["final_error_px2"].append(float(r.final_error))
-        out["threshold_px2"].append(float(episode_threshold(env)))
-        out["floor_px2"].append(float(env.target_floor_px2))
+        out[final].append(float(r.final_error))
+        out[threshold].append(float(episode_threshold(env)))
+        out[floor].append(float(env.target_floor_px2))
         out["errors"].append([round(float(e), 3) for e in r.errors.reshape(-1)])
     env.close()
     out["target_seeds"] = list(seeds)
+    if unit != "px":  # the paper's tasks' records stay as they were
+        out["unit"] = unit
     return out
+
+
+def demo_transitions(task: str, buffer, *, num_demos: int, seed: int) -> dict:
+    """Demonstrations of a task that has no scripted video demonstrator (a 3-D task seen by a
+    stereo camera), as transitions in the task's frame into ``buffer``.
+
+    For now they are the Jacobian servo's on the simulator
+    (:func:`tissuerl.demos.record_servo_demos`, episode seeds ``6000 + 100 * seed`` on); this
+    is the one place to swap in stereo demonstration videos.
+
+    Returns:
+        Plain data on the demonstrations (their source and transition count).
+    """
+    import tissuerl
+    from tissuerl.demos import record_servo_demos
+
+    env = tissuerl.make(task, obs_source="state")
+    seeds = range(6000 + 100 * seed, 6000 + 100 * seed + num_demos)
+    count = record_servo_demos(env, buffer, seeds=seeds)
+    env.close()
+    return {"demo_source": "servo", "demo_seeds": list(seeds), "demo_count": count}
 
 
 # -- the modes ----------------------------------------------------------------------------------
@@ -137,29 +183,47 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     import tissuerl
     from tissuerl.data import make_buffer
     from tissuerl.demos import demo_homography, load_demonstrations, record_scripted_demos
-    from tissuerl.envs import task_entry
+    from tissuerl.envs import TaskSpec, task_entry
     from tissuerl.training import LfDConfig
     from tissuerl.training.builders import demo_files
     from tissuerl.training.experiments import pretrained_lfd
 
     m, seed = cell.method, cell.seed
-    if m.demo_path is not None:
-        paths = demo_files(m.demo_path)
-    else:
-        config = task_entry(cell.task).demo_config()
-        paths = record_scripted_demos(work / "demos", num_demos=m.demos, seed=seed, config=config)
-    env = tissuerl.make(cell.task, obs_source="state")
-    homography, info = None, {}
-    if m.demo_map == "homography":  # the tissue at rest, as both cameras see it
-        first = env.reset()
-        homography = demo_homography(paths[0], first["tissue_px"], first["robot_px"])
-        info["demo_homography"] = homography.round(9).tolist()
-    buffer = make_buffer(100_000, seed=seed)
-    summary = load_demonstrations(
-        paths, buffer=buffer, homography=homography, progress=False, verbose=False
-    )
+    frame = TaskSpec.of(task_entry(cell.task).config).frame
+    info = {}
+    if frame.dim != 2:  # no video demonstrations of a 3-D task yet: the servo's
+        if m.demo_path is not None or m.demo_map != "none":
+            raise StudyConfigError(
+                f"method {cell.label!r}: task {cell.task!r} is in the {frame.name} frame, whose "
+                "demonstrations are recorded in the cell for now; leave demo_path and demo_map "
+                "unset"
+            )
+        buffer = make_buffer(100_000, seed=seed)
+        info = demo_transitions(cell.task, buffer, num_demos=m.demos, seed=seed)
+        summary = f"{len(buffer)} transitions of {m.demos} servo demonstration(s)"
+        env = tissuerl.make(cell.task, obs_source="state")
+    else:  # the same calls in the same order as ever: the same numbers for the same seeds
+        if m.demo_path is not None:
+            paths = demo_files(m.demo_path)
+        else:
+            config = task_entry(cell.task).demo_config()
+            paths = record_scripted_demos(
+                work / "demos", num_demos=m.demos, seed=seed, config=config
+            )
+        env = tissuerl.make(cell.task, obs_source="state")
+        homography = None
+        if m.demo_map == "homography":  # the tissue at rest, as both cameras see it
+            first = env.reset()
+            homography = demo_homography(paths[0], first["tissue_px"], first["robot_px"])
+            info["demo_homography"] = homography.round(9).tolist()
+        buffer = make_buffer(100_000, seed=seed)
+        summary = load_demonstrations(
+            paths, buffer=buffer, homography=homography, progress=False, verbose=False
+        )
     config = LfDConfig(pretrain_steps=m.pretrain_steps, members=method_members(m), seed=seed)
-    pretrained = pretrained_lfd(buffer[: len(buffer)], env.num_points, env.num_arms, config)
+    pretrained = pretrained_lfd(
+        buffer[: len(buffer)], env.num_points, env.num_arms, config, frame=env.frame
+    )
     env.close()
 
     def controller(step):
@@ -183,8 +247,7 @@ def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     from tissuerl.training.experiments import explore_with_snapshots
 
     m, seed = cell.method, cell.seed
-    # one thread: a cell has one CPU, the runner parallelises over cells
-    env = tissuerl.make(cell.task, batch_size=[m.explore_envs], seed=seed, num_threads=1)
+    env = tissuerl.make(cell.task, batch_size=[m.explore_envs], seed=seed, **one_thread(cell.task))
     members = method_members(m)
     config = MBRLConfig(
         exploration_actions=m.budget, warmup=min(200, m.budget), members=members, seed=seed
@@ -202,7 +265,9 @@ def _rl(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
                 adapting = copy.deepcopy(learner)
                 adapting.model.load_state_dict(state)
                 return make_method_planner(m, adapting.model, env, seed + i, step), adapting
-            model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed, members=members)
+            model, _ = make_learner_parts(
+                env.num_points, env.num_arms, seed=seed, members=members, frame=env.frame
+            )
             model.load_state_dict(state)
             return make_method_planner(m, model, env, seed + i, step), None
 

@@ -6,6 +6,10 @@ of the successful episodes, the steady-state error, and the wall time per cell; 
 observed through vision, what the camera hid (marker-frames without a detection, and the
 episodes with any) and how often a label sat on the wrong marker. Plots: the median error
 against the action number, and the success rate against the action budget.
+
+Errors are in each task's unit: px² on the paper's image tasks, mm² on a 3-D task in a camera
+frame (a row's ``unit``; its CSV column is ``steady_error_mm2`` where the 2-D tasks' is
+``steady_error_px2``).
 """
 
 from __future__ import annotations
@@ -72,6 +76,7 @@ def summarise(out: str | Path) -> tuple[dict, list[dict], list[dict]]:
             g["cells"] += 1
             g["wall"].append(cell["wall_s"])
             g["learn"].append(cell.get("learn_s", 0.0))
+            g["unit"] = ep.get("unit", "px")  # records without one are the image tasks'
             for i, action in enumerate(ep["success_action"]):
                 g["episodes"].append((action, ep["errors"][i], spec["stop_on_success"]))
     tasks = {t: i for i, t in enumerate(study["tasks"])}
@@ -82,14 +87,15 @@ def summarise(out: str | Path) -> tuple[dict, list[dict], list[dict]]:
         n, k = len(actions), len(ok)
         low, high = _wilson(k, n)
         steady = [_steady(e, stop) for _, e, stop in g["episodes"]]
+        unit = g["unit"]
         rows.append({
             "task": task, "method": label, "cells": g["cells"], "episodes": n, "successes": k,
             "success_rate": k / n, "ci_low": low, "ci_high": high,
             "median_actions": float(np.median(ok)) if k else None,
-            "steady_error_px2": float(np.median(steady)),
+            f"steady_error_{unit}2": float(np.median(steady)),
             "wall_s_per_cell": float(np.mean(g["wall"])),
             "learn_s_per_cell": float(np.mean(g["learn"])),
-            "_curves": [e for _, e, _ in g["episodes"]], "_actions": actions,
+            "_curves": [e for _, e, _ in g["episodes"]], "_actions": actions, "_unit": unit,
         })  # fmt: skip
         if g["tracking"]:
             rows[-1].update(_tracking(g["tracking"]))
@@ -123,6 +129,9 @@ def _csv(rows: list[dict], timing: bool) -> str:
 def _markdown(study: dict, rows: list[dict], failed: list[dict], timing: bool) -> str:
     seeds, targets = len(study["seeds"]), study["targets"]
     tracked = any("swapped_frames" in r for r in rows)
+    units = sorted({r["_unit"] for r in rows}) or ["px"]
+    # one unit: in the header, as ever; tasks in px and in mm side by side: on each value
+    error_head = f"{units[0]}²" if len(units) == 1 else "(task's unit)"
     lines = [
         f"# Study `{study.get('name', 'study')}`",
         "",
@@ -131,7 +140,7 @@ def _markdown(study: dict, rows: list[dict], failed: list[dict], timing: bool) -
         "own threshold (plus the target's floor where targets may be unreachable).",
         "",
         "| task | method | success | 95 % CI | actions (median of successes) "
-        "| steady-state error px² (median) |"
+        f"| steady-state error {error_head} (median) |"
         + (
             " hidden marker-frames (episodes) | swapped frames | worst tracking px |"
             if tracked
@@ -144,10 +153,12 @@ def _markdown(study: dict, rows: list[dict], failed: list[dict], timing: bool) -
     ]
     for r in rows:
         med = "-" if r["median_actions"] is None else f"{r['median_actions']:.0f}"
+        unit = r["_unit"]
+        error = f"{r[f'steady_error_{unit}2']:.1f}" + (f" {unit}²" if len(units) > 1 else "")
         line = (
             f"| `{r['task']}` | {r['method']} | {r['success_rate']:.0%} "
             f"({r['successes']}/{r['episodes']}) | {r['ci_low']:.0%}-{r['ci_high']:.0%} "
-            f"| {med} | {r['steady_error_px2']:.1f} |"
+            f"| {med} | {error} |"
         )
         if tracked:
             line += (
@@ -173,7 +184,8 @@ def _plots(study: dict, rows: list[dict], dest: Path) -> list[Path]:
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     length = study["actions"]
     paths = []
-    for name, ylabel in (("error_curves", "median error, px²"), ("success_vs_budget", "success")):
+    units = {r["task"]: r["_unit"] for r in rows}
+    for name, ylabel in (("error_curves", "median error, {}²"), ("success_vs_budget", "success")):
         fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.6), squeeze=False)
         for ax, task in zip(axes[0], tasks, strict=True):
             for r in (r for r in rows if r["task"] == task):
@@ -187,7 +199,7 @@ def _plots(study: dict, rows: list[dict], dest: Path) -> list[Path]:
                     ax.plot(budget, np.mean(rate, 1), label=r["method"])
                     ax.set_ylim(-0.02, 1.02)
             ax.set(title=task, xlabel="action" if name == "error_curves" else "action budget",
-                   ylabel=ylabel)  # fmt: skip
+                   ylabel=ylabel.format(units[task]))  # fmt: skip
             ax.grid(alpha=0.3)
         handles, labels = axes[0][0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="lower center", ncol=min(3, len(labels)), fontsize=8)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tissuerl.bench.cells import Controller, register_mode
+from tissuerl.bench.cells import Controller, one_thread, register_mode
 from tissuerl.bench.study import Cell
 
 __all__ = ["sac_mode"]
@@ -31,8 +31,9 @@ def sac_mode(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
     def keep(taken: int, policy) -> None:  # called once per mark, in order
         kept[marks[len(kept)]] = (taken, policy)
 
-    # one thread: a cell has one CPU, the runner parallelises over cells
-    env = tissuerl.make(cell.task, batch_size=[m.explore_envs], seed=cell.seed, num_threads=1)
+    env = tissuerl.make(
+        cell.task, batch_size=[m.explore_envs], seed=cell.seed, **one_thread(cell.task)
+    )
     run = train_sac(env, SACConfig(seed=cell.seed), actions=m.budget, snapshots=marks,
                     on_snapshot=keep)  # fmt: skip
     env.close()

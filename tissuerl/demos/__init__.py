@@ -5,7 +5,9 @@ the learner sees only the video. Here:
 
 - :class:`TeleopSession` drives both simulated arms from the keyboard in a live window while
   recording; :class:`ScriptedDemonstrator` and :func:`record_scripted_demos` do the same
-  without a person (an operator-like Jacobian controller on the true simulator).
+  without a person (an operator-like Jacobian controller on the true simulator);
+  :func:`record_servo_demos` puts the Jacobian servo's transitions on a task without a video
+  demonstrator yet (the 3-D task) straight into a buffer.
 - :class:`DemoRecorder` / :func:`record_source` record any frame source; a demonstration is a
   FFV1 ``.mkv`` (bit-exact pixels) and a ``.mkv.json`` sidecar (:class:`DemoMetadata`).
 - :func:`load_demonstrations` tracks every frame, samples one per control period and
@@ -54,6 +56,7 @@ __all__ = [
     "load_demonstrations",
     "plot_error",
     "record_scripted_demos",
+    "record_servo_demos",
     "record_source",
     "sidecar_path",
     "spread_goals",
@@ -87,6 +90,7 @@ _WHERE = {
     "load_demonstrations": "loading",
     "plot_error": "inspect",
     "record_scripted_demos": "scripted",
+    "record_servo_demos": "servo",
     "record_source": "video",
     "sidecar_path": "metadata",
     "spread_goals": "operator",

@@ -60,6 +60,12 @@ class TaskEntry:
         """The task's configuration with some fields replaced."""
         return dataclasses.replace(self.config, **fields) if fields else self.config
 
+    def takes(self, option: str) -> bool:
+        """Whether the task's backend takes the env option ``option`` (e.g. ``num_threads``,
+        which the 2-D MuJoCo backend has and the stereo one does not)."""
+        params, takes_any = _keywords(self.env)
+        return option in params or takes_any
+
 
 _TASKS: Registry[TaskEntry] = Registry("task", UnknownTaskError, "tissuerl.register_task")
 

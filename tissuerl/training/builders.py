@@ -22,10 +22,13 @@ from tissuerl.planners.rollout import StateCost
 
 __all__ = [
     "demo_files",
+    "explore_step",
     "make_learner_parts",
     "make_planner",
     "model_members",
     "parse_step",
+    "planner_frame",
+    "task_step",
 ]
 
 #: Ensemble size when a planner needs an ensemble and none is asked for (PETS uses 5).
@@ -56,6 +59,49 @@ def make_planner(
         num_candidates, horizon, step_px, max_step_px, seed, risk, state_cost, frame
     )
     return _make_planner(name, model, workspace_px=workspace_px, settings=settings)
+
+
+def task_step(env, step: str | float | None = "variable") -> float | StepSchedule:
+    """``step`` on ``env``'s task: ``"variable"`` (or ``None``) is the task's own schedule where
+    its spec has one (``env.task_spec.step_schedule``: a camera-frame task's, in mm), else the
+    paper's 5 / 2 / 1 px; ``"robot"`` and numbers as :func:`parse_step` reads them.
+
+    Raises:
+        ValueError: ``"robot"`` (the paper's robot schedule, in pixels) on a task with its own
+            schedule in another unit.
+    """
+    schedule = getattr(getattr(env, "task_spec", None), "step_schedule", None)
+    if schedule is None:
+        return parse_step(step)
+    if step is None or step == "variable":
+        return schedule
+    if step == "robot":
+        raise ValueError(
+            "step 'robot' is the paper's robot schedule in pixels; this task has its own "
+            f"schedule in its frame's unit ({schedule}): use 'variable' or a step in that unit"
+        )
+    return parse_step(step)
+
+
+def planner_frame(env) -> Frame | None:
+    """The ``frame`` to build ``env``'s planners with: ``env.frame``, or ``None`` (the model's
+    own) on the image frame.
+
+    Why not ``IMAGE`` itself: a deep-copied learner's model (LfD's per-target copies) holds a
+    copy of ``IMAGE``, not ``IMAGE``, and :class:`~tissuerl.planners.RandomShooting` takes its
+    image fast path (another order of the five moves) only for ``IMAGE`` itself; passing it
+    would change the candidates, and the numbers, of the paper's tasks' runs.
+    """
+    frame = getattr(env, "frame", IMAGE)
+    return None if frame == IMAGE else frame
+
+
+def explore_step(env, default: float) -> float:
+    """The size of a random exploration move on ``env``: ``default`` (the paper's 5 px,
+    ``MBRLConfig.explore_step_px``), or the largest step of the task's own schedule where it
+    has one (a camera-frame task's 1.5 mm)."""
+    schedule = getattr(getattr(env, "task_spec", None), "step_schedule", None)
+    return float(default) if schedule is None else float(max(schedule.steps_px))
 
 
 def model_members(planner: str, members: int | None = None) -> int:

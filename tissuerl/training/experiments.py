@@ -1,22 +1,33 @@
 """The paper's simulation experiments as functions (Fig. 7 step sizes, Fig. 8 LfD vs RL).
 
 The scripts in ``examples/`` and the learning checks in ``tests/training`` both call these,
-so the figures on the results page and the checks CI runs are the same code.
+so the figures on the results page and the checks CI runs are the same code. Each works in the
+env's frame (``env.frame``: image pixels, or a stereo task's camera millimetres): models,
+buffers and exploration moves in its unit, and the task's own step schedule where its spec has
+one (:func:`~tissuerl.training.builders.task_step`).
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections.abc import Sequence
 
 import torch
 
-from tissuerl.training.builders import make_learner_parts, make_planner
+from tissuerl.frames import IMAGE, Frame
+from tissuerl.training.builders import (
+    explore_step,
+    make_learner_parts,
+    make_planner,
+    planner_frame,
+    task_step,
+)
 from tissuerl.training.config import LfDConfig, MBRLConfig
 from tissuerl.training.exploration import EpsilonGreedy
 from tissuerl.training.learner import Learner
 from tissuerl.training.logging import RunLog
-from tissuerl.training.loops import EpisodeResult, control, run_mbrl
+from tissuerl.training.loops import EpisodeResult, control, frame_of, run_mbrl
 
 __all__ = [
     "FRACTIONS",
@@ -57,11 +68,13 @@ def step_metrics(errors: torch.Tensor, *, fast_px2: float = 150.0, tail: int = 5
 
 
 def reachable_targets(env, seeds: Sequence[int]) -> torch.Tensor:
-    """Targets ``[K, P, 2]`` from the env's own reachable sampling, one per seed."""
-    out = []
+    """Targets ``[K, P, D]`` from the env's own reachable sampling, one per seed (in the env's
+    frame: ``D = 2`` pixels, or 3 mm)."""
+    frame, out = frame_of(env), []
     for seed in seeds:
         env.set_seed(int(seed))
-        out.append(env.reset()["target_px"].reshape(-1, env.num_points, 2)[0].clone())
+        target = env.reset()[frame.target_key]
+        out.append(target.reshape(-1, env.num_points, frame.dim)[0].clone())
     return torch.stack(out)
 
 
@@ -79,13 +92,20 @@ def explore_with_snapshots(
 
     ``planner`` and ``risk`` are the exploiting actions' planner while exploring (e.g.
     ``"pets"`` with ``risk < 0``: seek the members' disagreement; needs ``config.members``).
+    On a task with its own step schedule (a camera-frame task's) the random moves and the
+    exploiting planner's step are its largest step (:func:`~tissuerl.training.builders.
+    explore_step`), in place of ``config.explore_step_px``.
 
     Returns:
         The learner and ``{fraction: model state_dict}``.
     """
     mpc = dict(SIM_MPC if mpc is None else mpc)
+    frame = frame_of(env)
+    step = explore_step(env, config.explore_step_px)
+    if step != config.explore_step_px:  # what run_mbrl logs, too
+        config = dataclasses.replace(config, explore_step_px=step)
     model, buffers = make_learner_parts(
-        env.num_points, env.num_arms, seed=config.seed, members=config.members
+        env.num_points, env.num_arms, seed=config.seed, members=config.members, frame=frame
     )
     learner = Learner.from_config(model, buffers, config)
     explorer = EpsilonGreedy(
@@ -95,10 +115,11 @@ def explore_with_snapshots(
         budget=config.exploration_actions,
         step_px=config.explore_step_px,
         seed=config.seed,
+        frame=frame,
     )
     planner = make_planner(
         planner, model, workspace_px=env.workspace_px, step_px=config.explore_step_px,
-        seed=config.seed, risk=risk, **mpc,
+        seed=config.seed, risk=risk, frame=planner_frame(env), **mpc,
     )  # fmt: skip
     marks = {round(f * config.exploration_actions): f for f in fractions}
     snapshots: dict[float, dict] = {}
@@ -129,13 +150,18 @@ def evaluate(
     members: int = 1,
 ) -> EpisodeResult:
     """A fixed (fully exploiting) model's MPC on every target at once (``env`` batch ``[K]``);
-    ``members`` must be the size of the model ``model_state`` comes from."""
+    ``members`` must be the size of the model ``model_state`` comes from; ``step_px=None``:
+    the task's own schedule (the paper's 5 / 2 / 1 px on an image task)."""
     mpc = dict(SIM_MPC if mpc is None else mpc)
-    model, _ = make_learner_parts(env.num_points, env.num_arms, seed=seed, members=members)
+    frame = frame_of(env)
+    model, _ = make_learner_parts(
+        env.num_points, env.num_arms, seed=seed, members=members, frame=frame
+    )
     model.load_state_dict(model_state)
+    step_px = task_step(env) if step_px is None else step_px
     planner = make_planner(
         planner, model, workspace_px=env.workspace_px, step_px=step_px, seed=seed, risk=risk,
-        **mpc,
+        frame=planner_frame(env), **mpc,
     )  # fmt: skip
     return control(
         env,
@@ -147,10 +173,13 @@ def evaluate(
     )
 
 
-def pretrained_lfd(demos, num_points: int, num_arms: int, config: LfDConfig) -> Learner:
-    """A learner whose demonstration buffer holds ``demos`` ``[N]``, pretrained."""
+def pretrained_lfd(
+    demos, num_points: int, num_arms: int, config: LfDConfig, *, frame: Frame = IMAGE
+) -> Learner:
+    """A learner whose demonstration buffer holds ``demos`` ``[N]`` (transitions in ``frame``,
+    the task's ``env.frame``), pretrained."""
     model, buffers = make_learner_parts(
-        num_points, num_arms, seed=config.seed, members=config.members
+        num_points, num_arms, seed=config.seed, members=config.members, frame=frame
     )
     if config.demo_fraction is not None:
         buffers.demo_fraction = config.demo_fraction
@@ -173,14 +202,15 @@ def evaluate_lfd(
     risk: float = 0.0,
 ) -> list[EpisodeResult]:
     """Algorithm 2 on each target in turn (``env`` batch ``()``), each from the pretrained
-    state (online updates do not carry over from one target to the next), with ``planner``."""
+    state (online updates do not carry over from one target to the next), with ``planner``
+    and the task's own step schedule."""
     mpc = dict(SIM_MPC if mpc is None else mpc)
     results = []
     for i, target in enumerate(targets):
         learner = copy.deepcopy(pretrained)
         mpc_i = make_planner(
             planner, learner.model, workspace_px=env.workspace_px, seed=config.seed + i,
-            risk=risk, **mpc,
+            risk=risk, step_px=task_step(env), frame=planner_frame(env), **mpc,
         )  # fmt: skip
         results.append(
             control(
