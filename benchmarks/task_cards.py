@@ -28,6 +28,15 @@ success of every method). Run:
     python benchmarks/task_cards.py --docs docs      # also write docs/tasks.md's cards and pictures
 
 It prints one card per task and writes ``task_cards.json`` into ``--out``.
+
+A 3-D task seen by a stereo camera (``tissue3d``, ``tissue3d-lift``: positions in the camera
+frame, millimetres) gets the same card in its own unit: errors in mm², travel in mm, the R²
+on random moves of its exploration's size (its schedule's largest step, 1.5 mm), the three
+methods with its own step schedule (1.5 / 0.6 / 0.3 mm), LfD from servo demonstrations on the
+simulator (``tissuerl.bench.cells.demo_transitions``; no video demonstrator yet), and a
+picture of both views side by side. Its success episodes start at seed 9,600
+(:data:`EPISODE_SEED_3D`): seeds 9,500-9,509 (and the tests' 400-409) were used while tuning
+the 3-D task's defaults, so they are not held out for it.
 """
 
 from __future__ import annotations
@@ -59,6 +68,9 @@ from tissuerl.envs import task_entry  # noqa: E402
 HELD_OUT_SEED = 9000
 # The success episodes start at EPISODE_SEED (9,500, tissuerl.bench's): a study's default
 # targets, so a card and a study of the same method agree.
+
+#: First success episode of a 3-D (camera-frame) task's card: 9,500-9,509 tuned its defaults.
+EPISODE_SEED_3D = 9600
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,40 +120,60 @@ def quartiles(x) -> list[float]:
     return [float(v) for v in np.percentile(np.asarray(x, dtype=np.float64), [25, 50, 75])]
 
 
+def task_frame(name: str):
+    """The frame of a task's positions (image pixels, or a stereo task's camera mm)."""
+    from tissuerl.envs import TaskSpec
+
+    return TaskSpec.of(task_entry(name).config).frame
+
+
+def first_episode(name: str) -> int:
+    """The first success episode's seed: the bench's held-out 9,500, or 9,600 on a 3-D task."""
+    return EPISODE_SEED if task_frame(name).dim == 2 else EPISODE_SEED_3D
+
+
 # -- initial error and marker travel ---------------------------------------------------------
 def initial_errors(name: str, s: CardSettings) -> dict:
+    """Keys in the task's unit ``u``: ``initial_error_{u}2_quartiles``, ``travel_{u}_median``,
+    ``travel_{u}_p90``, ``floor_{u}2_quartiles``."""
     env = tissuerl.make(name, obs_source="state")
+    f, u = env.frame, env.frame.unit
     errors, travel, floors = [], [], []
     for seed in held_out(s.init_targets):
         env.set_seed(seed)
         td = env.reset()
-        errors.append(float(td["error_px2"]))
-        travel += (td["target_px"] - td["tissue_px"]).norm(dim=-1).tolist()
+        errors.append(float(td[f.error_key]))
+        travel += (td[f.target_key] - td[f.tissue_key]).norm(dim=-1).tolist()
         floors.append(float(env.target_floor_px2))
     env.close()
     return {
-        "initial_error_px2_quartiles": quartiles(errors),
-        "travel_px_median": float(np.median(travel)),
-        "travel_px_p90": float(np.percentile(travel, 90)),
-        "floor_px2_quartiles": quartiles(floors),
+        f"initial_error_{u}2_quartiles": quartiles(errors),
+        f"travel_{u}_median": float(np.median(travel)),
+        f"travel_{u}_p90": float(np.percentile(travel, 90)),
+        f"floor_{u}2_quartiles": quartiles(floors),
     }
 
 
 # -- nonlinearity: linear vs MLP one-step R² -------------------------------------------------
 def random_transitions(name: str, count: int, seed: int) -> TensorDict:
-    """Transitions of random 5 px moves (the exploration's), episodes of 100 actions."""
+    """Transitions of random moves of the exploration's size (the paper's 5 px; a 3-D task's
+    largest scheduled step), episodes of 100 actions, in the task's frame."""
     from tissuerl.data import to_transitions
-    from tissuerl.training import EpsilonGreedy
+    from tissuerl.training import EpsilonGreedy, MBRLConfig
+    from tissuerl.training.builders import explore_step
 
     # the targets do not matter here: skip the per-point draws' floor searches
     draw = {"target_draw": "settled"} if hasattr(task_entry(name).config, "target_draw") else {}
     env = tissuerl.make(name, obs_source="state", batch_size=[5], seed=seed, **draw)
-    explore = EpsilonGreedy(env.num_arms, eps_start=1.0, eps_end=1.0, budget=1, seed=seed)
+    f, step_size = env.frame, explore_step(env, MBRLConfig.explore_step_px)
+    explore = EpsilonGreedy(
+        env.num_arms, eps_start=1.0, eps_end=1.0, budget=1, step_px=step_size, seed=seed, frame=f
+    )
     out, td, steps = [], env.reset(), 0
     while sum(len(t) for t in out) < count:
-        td["action"] = explore.random_action(5).reshape(td["robot_px"].shape)
+        td["action"] = explore.random_action(5).reshape(td[f.robot_key].shape)
         step = env.step(td)
-        out.append(to_transitions(step))
+        out.append(to_transitions(step, f))
         td = step["next"].exclude("reward", "done", "terminated", "truncated")
         steps += 1
         if steps % 100 == 0:
@@ -155,23 +187,25 @@ def nonlinearity(name: str, s: CardSettings) -> dict:
     from tissuerl.training import LfDConfig
     from tissuerl.training.experiments import pretrained_lfd
 
+    f = task_frame(name)
     data = random_transitions(name, s.fit_transitions + s.fit_transitions // 4, s.seed)
     train, test = data[: s.fit_transitions], data[s.fit_transitions :]
-    p, a = train["tissue_px"].shape[-2], train["robot_px"].shape[-2]
+    p, a = train[f.tissue_key].shape[-2], train[f.robot_key].shape[-2]
 
     def features(td):
         n = td.batch_size[0]
-        parts = [td["tissue_px"].reshape(n, -1), td["robot_px"].reshape(n, -1)]
+        parts = [td[f.tissue_key].reshape(n, -1), td[f.robot_key].reshape(n, -1)]
         return torch.cat([*parts, td["action"].reshape(n, -1), torch.ones(n, 1)], -1).double()
 
     coef = torch.linalg.lstsq(
-        features(train), velocity_targets(train).reshape(len(train), -1).double()
+        features(train), velocity_targets(train, f).reshape(len(train), -1).double()
     ).solution
-    linear = r2_score(features(test) @ coef, velocity_targets(test).double())
-    learner = pretrained_lfd(train, p, a, LfDConfig(pretrain_steps=s.fit_steps, seed=s.seed))
+    linear = r2_score(features(test) @ coef, velocity_targets(test, f).double())
+    config = LfDConfig(pretrain_steps=s.fit_steps, seed=s.seed)
+    learner = pretrained_lfd(train, p, a, config, frame=f)
     with torch.no_grad():
-        pred = learner.model.velocity(test["tissue_px"], test["robot_px"], test["action"])
-    mlp = r2_score(pred, velocity_targets(test))
+        pred = learner.model.velocity(test[f.tissue_key], test[f.robot_key], test["action"])
+    mlp = r2_score(pred, velocity_targets(test, f))
     return {"r2_linear": float(linear), "r2_mlp": float(mlp)}
 
 
@@ -179,25 +213,26 @@ def nonlinearity(name: str, s: CardSettings) -> dict:
 def episode_seeds(name: str, s: CardSettings) -> list[int]:
     """The first ``s.targets`` held-out episodes that do not start solved (below the success
     threshold before any action, which would count as a success of every method)."""
-    return bench_episode_seeds(name, EPISODE_SEED, s.targets)
+    return bench_episode_seeds(name, first_episode(name), s.targets)
 
 
 def method_card(name: str, s: CardSettings, method: Method, seeds: list[int]) -> dict:
     """One method's success on the card's episodes: a study cell (``tissuerl.bench``) run
     here, with the card's MPC settings."""
     method = dataclasses.replace(method, candidates=s.candidates, horizon=s.horizon)
-    cell = Cell(name, "m", method, s.seed, s.targets, EPISODE_SEED, s.actions, True)
+    cell = Cell(name, "m", method, s.seed, s.targets, first_episode(name), s.actions, True)
     out = run_cell(cell)
     if out["status"] != "ok":
         raise RuntimeError(f"{name}: {out['error']}\n{out['traceback']}")
     ep = out["evaluations"]["m"]
     assert ep["target_seeds"] == seeds, (ep["target_seeds"], seeds)
     ok = [k for k in ep["success_action"] if k >= 0]
+    u = ep.get("unit", "px")
     return {
         "success": len(ok) / len(seeds),
         "actions": ep["success_action"],
-        "final_error_px2": ep["final_error_px2"],
-        "floor_px2": ep["floor_px2"],
+        f"final_error_{u}2": ep[f"final_error_{u}2"],
+        f"floor_{u}2": ep[f"floor_{u}2"],
         "median_actions_of_successes": float(np.median(ok)) if ok else None,
         **out["learning"],
     }
@@ -230,6 +265,7 @@ def speed(name: str, s: CardSettings) -> dict:
 def card(name: str, s: CardSettings, picture: Path | None = None) -> dict:
     t0 = time.perf_counter()
     out = {"task": name, "description": task_entry(name).description}
+    out["unit"] = task_frame(name).unit  # px, or mm on a 3-D task
     if picture is not None:
         draw_picture(name, picture)
     seeds = episode_seeds(name, s)
@@ -251,36 +287,60 @@ def card(name: str, s: CardSettings, picture: Path | None = None) -> dict:
 
 
 def draw_picture(name: str, path: Path) -> None:
-    """The task's camera at the first held-out episode's start, its target drawn on."""
+    """The task's camera at the first held-out episode's start, its target drawn on; a 3-D
+    task's two views side by side (its targets, millimetres, projected into each view)."""
     import cv2
 
     from tissuerl.vision import draw_overlay
 
-    env = tissuerl.make(name, obs_source="state", from_pixels=True)
+    stereo = task_frame(name).dim == 3
+    env = tissuerl.make(name, obs_source="state", from_pixels=not stereo)
     env.set_seed(HELD_OUT_SEED)
     td = env.reset()
-    frame = draw_overlay(
-        td["pixels"].numpy(),
-        td["tissue_px"].numpy(),
-        td["robot_px"].numpy(),
-        td["target_px"].numpy(),
-        text=name,
-    )
+    if stereo:
+        frame = np.concatenate([stereo_view(env, td, view, name) for view in ("left", "right")], 1)
+    else:
+        frame = draw_overlay(
+            td["pixels"].numpy(),
+            td["tissue_px"].numpy(),
+            td["robot_px"].numpy(),
+            td["target_px"].numpy(),
+            text=name,
+        )
     env.close()
     path.parent.mkdir(parents=True, exist_ok=True)
     small = cv2.resize(frame, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)  # for docs
     cv2.imwrite(str(path), cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
+def stereo_view(env, td, view: str, name: str) -> np.ndarray:
+    """One view of a 3-D task: markers and wrists at their pixels in it, the targets
+    (millimetres, the left camera's frame) projected through the stereo calibration."""
+    from tissuerl.vision import draw_overlay, project
+
+    target = project(env.stereo_calibration(), td["target_mm"].double().numpy(), view)
+    return draw_overlay(
+        env.render(view=view),
+        td[f"tissue_px_{view}"].numpy(),
+        td[f"robot_px_{view}"].numpy(),
+        np.asarray(target, dtype=np.float32),
+        text=f"{name}: {view}",
+    )
+
+
 def print_card(c: dict) -> None:
-    i, n = c["initial"], c["nonlinearity"]
-    q = i["initial_error_px2_quartiles"]
+    i, n, u = c["initial"], c["nonlinearity"], c.get("unit", "px")
+    q = i[f"initial_error_{u}2_quartiles"]
     print(f"\n== {c['task']}: {c['description']}")
-    print(f"initial error px²   median {q[1]:.0f} (quartiles {q[0]:.0f}-{q[2]:.0f})")
-    print(f"marker travel px    median {i['travel_px_median']:.1f}, p90 {i['travel_px_p90']:.1f}")
-    fq = i["floor_px2_quartiles"]
+    if u != "px":
+        print(f"(success episodes from seed {c['episode_seeds'][0]}: {c['episode_seeds']})")
+    fmt = ".0f" if u == "px" else ".1f"  # mm² are a tenth of the size of px² here
+    print(f"initial error {u}²   median {q[1]:{fmt}} (quartiles {q[0]:{fmt}}-{q[2]:{fmt}})")
+    travel, p90 = i[f"travel_{u}_median"], i[f"travel_{u}_p90"]
+    print(f"marker travel {u}    median {travel:.1f}, p90 {p90:.1f}")
+    fq = i[f"floor_{u}2_quartiles"]
     if fq[2] > 0:
-        print(f"target floor px²    median {fq[1]:.0f} (quartiles {fq[0]:.0f}-{fq[2]:.0f})")
+        print(f"target floor {u}²    median {fq[1]:.0f} (quartiles {fq[0]:.0f}-{fq[2]:.0f})")
     print(f"one-step R²         linear {n['r2_linear']:.3f}, MLP {n['r2_mlp']:.3f}")
     for label in ("jacobian", "lfd", "rl"):
         m = c[label]
@@ -293,25 +353,31 @@ def print_card(c: dict) -> None:
 
 
 def cards_table(cards: list[dict]) -> str:
-    """The cards as one markdown table (what ``--docs`` writes into ``tasks.md``)."""
+    """The cards as a markdown table (what ``--docs`` writes into ``tasks.md``); one table
+    per unit where tasks in pixels and in millimetres are carded together."""
+    units = list(dict.fromkeys(c.get("unit", "px") for c in cards))
+    if len(units) > 1:
+        return "\n".join(cards_table([c for c in cards if c.get("unit", "px") == u]) for u in units)
+    u = units[0] if units else "px"
+    fmt = ".0f" if u == "px" else ".1f"
     head = (
-        "| task | initial error px² (median, quartiles) | travel px (median / p90) "
-        "| floor px² (median) | R² linear / MLP | Jacobian | LfD | RL | x real time |\n"
+        f"| task | initial error {u}² (median, quartiles) | travel {u} (median / p90) "
+        f"| floor {u}² (median) | R² linear / MLP | Jacobian | LfD | RL | x real time |\n"
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
     )
     rows = []
     for c in cards:
         i, n = c["initial"], c["nonlinearity"]
-        q, f = i["initial_error_px2_quartiles"], i["floor_px2_quartiles"]
+        q, f = i[f"initial_error_{u}2_quartiles"], i[f"floor_{u}2_quartiles"]
 
         def method(m: dict) -> str:
             med = m["median_actions_of_successes"]
             return f"{m['success']:.0%}" + ("" if med is None else f" ({med:.0f})")
 
         rows.append(
-            f"| `{c['task']}` | {q[1]:.0f} ({q[0]:.0f}-{q[2]:.0f}) "
-            f"| {i['travel_px_median']:.0f} / {i['travel_px_p90']:.0f} "
-            f"| {f[1]:.0f} | {n['r2_linear']:.2f} / {n['r2_mlp']:.2f} "
+            f"| `{c['task']}` | {q[1]:{fmt}} ({q[0]:{fmt}}-{q[2]:{fmt}}) "
+            f"| {i[f'travel_{u}_median']:{fmt}} / {i[f'travel_{u}_p90']:{fmt}} "
+            f"| {f[1]:{fmt}} | {n['r2_linear']:.2f} / {n['r2_mlp']:.2f} "
             f"| {method(c['jacobian'])} | {method(c['lfd'])} | {method(c['rl'])} "
             f"| {c['speed']['x_real_time']:.0f} |"
         )

@@ -146,3 +146,35 @@ def test_task_cards_quick(tmp_path):
     assert "| `unreachable` |" in text
     for name in tasks:
         check_png(docs / "images" / "tasks" / f"{name}.png")
+
+
+def test_task_cards_quick_3d(tmp_path):
+    """The cards' cheapest version on a 3-D task, on its own (it would add ~30 s to the quick
+    run above): the card in millimetres, its success episodes from the held-out seed 9,600
+    on, and a picture of both stereo views side by side."""
+    from PIL import Image
+
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "tasks.md").write_text("# Tasks\n\n<!-- cards -->\n<!-- /cards -->\n")
+    args = ["tissue3d", "--quick", "--targets", "1", "--init-targets", "1", "--actions", "3"]
+    args += ["--budget", "20", "--fit-transitions", "40", "--fit-steps", "5"]
+    args += ["--out", str(tmp_path / "cards"), "--docs", str(docs)]
+    stdout = run("benchmarks/task_cards.py", args, tmp_path, timeout=600)
+    (c,) = json.loads((tmp_path / "cards" / "task_cards.json").read_text())["cards"]
+    assert c["unit"] == "mm" and c["episode_seeds"] == [9600]
+    assert 0 < c["initial"]["initial_error_mm2_quartiles"][1] < 500  # mm², not px²
+    assert c["initial"]["travel_mm_median"] > 0
+    for method in ("jacobian", "lfd", "rl"):
+        assert len(c[method]["actions"]) == 1 and "final_error_mm2" in c[method]
+    assert c["lfd"]["demo_source"] == "servo"
+    figure(r"^initial error mm²\s+median NUMBER", stdout)
+    figure(r"^speed\s+NUMBER periods/s", stdout)
+    assert (
+        "| task | initial error mm² (median, quartiles) | travel mm"
+        in (docs / "tasks.md").read_text()
+    )
+    picture = docs / "images" / "tasks" / "tissue3d.png"
+    check_png(picture)
+    width, height = Image.open(picture).size
+    assert width > 2 * height  # two views side by side
