@@ -246,24 +246,6 @@ def parse_target(text: str, num_points: int, dim: int = 2) -> torch.Tensor:
     return target
 
 
-def task_step(args, env):
-    """``--step``; ``variable`` is the task's own schedule (the paper's 5 / 2 / 1 px, or a
-    3-D task's in mm)."""
-    from tissuerl.planners import parse_step
-
-    schedule = env.task_spec.step_schedule
-    if schedule is not None and args.step in (None, "variable"):
-        return schedule
-    return parse_step(args.step)
-
-
-def explore_step(env, mb) -> float:
-    """The size of a random exploration move: the paper's 5 px, or a millimetre task's
-    largest scheduled step."""
-    schedule = env.task_spec.step_schedule
-    return mb.explore_step_px if schedule is None else max(schedule.steps_px)
-
-
 def load_demos(args, env, learner, summary: dict) -> None:
     """Fills the demonstration buffer (recording scripted demos first without --demos)."""
     from tissuerl import demos
@@ -401,7 +383,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.threads:
         torch.set_num_threads(args.threads)
     from tissuerl.planners import PlannerSettings, planner_entry
-    from tissuerl.training.builders import make_learner_parts, model_members
+    from tissuerl.training.builders import make_learner_parts, model_members, task_step
 
     t0 = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -440,7 +422,7 @@ def main(argv: list[str] | None = None) -> dict:
             if uses_model and args.mode == "rl":
                 learner = explore(args, env, model, buffers, settings, summary)
             mpc = dataclasses.replace(settings, state_cost=occlusion_cost(args, env))
-            planner = make_planner(args, model, env, mpc, step_px=task_step(args, env))
+            planner = make_planner(args, model, env, mpc, step_px=task_step(env, args.step))
             model = model if uses_model else None
         summary.update(occlusion=args.occlusion, online=not args.fixed_model)
         result = run_on_task(args, env, model, buffers, planner, learner, target, summary)
@@ -485,9 +467,10 @@ def explore(args, env, model, buffers, settings, summary: dict):
         plot_error_curves,
         run_mbrl,
     )
+    from tissuerl.training.builders import explore_step
 
     mb = MBRLConfig(exploration_actions=args.budget, seed=args.seed)
-    mb = dataclasses.replace(mb, explore_step_px=explore_step(env, mb))
+    mb = dataclasses.replace(mb, explore_step_px=explore_step(env, mb.explore_step_px))
     learner = Learner.from_config(model, buffers, mb)
     xenv = make_explore_env(args, env)
     step = mb.explore_step_px

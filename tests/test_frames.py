@@ -67,7 +67,7 @@ def test_the_camera_toy_keeps_the_contract():
 
 def test_random_shooting_draws_the_seven_moves_uniformly():
     model = TissueDynamics(4, 2, seed=0, frame=CAMERA)
-    planner = RandomShooting(model, num_candidates=20_000, horizon=3, seed=0)
+    planner = RandomShooting(model, num_candidates=20_000, horizon=3, step_px=1.0, seed=0)
     assert planner.frame is CAMERA and planner.in_keys[0] == "tissue_mm"
     moves = planner._sample_moves((2, 3, 1, 20_000))
     counts = torch.bincount((moves + 3).long().flatten(), minlength=7).float()

@@ -45,7 +45,9 @@ def test_3d_cells_record_errors_in_mm2_under_the_frames_keys(cells):
         assert [c[-1] for c in ep["errors"]] == pytest.approx(ep["final_error_mm2"], abs=1e-3)
     assert outs[1]["learning"]["exploration_actions"] == 40
     lfd = outs[2]["learning"]  # demonstrations by the servo on the simulator, for now
-    assert lfd["demo_source"] == "servo" and lfd["demo_transitions"] == lfd["demo_count"] > 0
+    assert (
+        lfd["demo_source"] == "stereo videos" and lfd["demo_transitions"] == lfd["demo_count"] > 0
+    )
 
 
 def test_the_report_of_a_3d_study_is_in_mm2(cells, tmp_path):

@@ -67,7 +67,8 @@ def make_method_planner(method: Method, model, env, seed: int, step="variable"):
     0.6 / 0.3 mm), else the paper's 5 / 2 / 1 px (:func:`tissuerl.training.builders.task_step`).
     """
     from tissuerl.planners import OcclusionCost
-    from tissuerl.training.builders import make_planner, planner_frame, task_step
+    from tissuerl.training.builders import make_planner, task_step
+    from tissuerl.training.loops import frame_of
 
     occlusion = None
     if method.occlusion > 0:
@@ -76,7 +77,7 @@ def make_method_planner(method: Method, model, env, seed: int, step="variable"):
         method.planner, model, workspace_px=env.workspace_px, seed=seed,
         num_candidates=method.candidates, horizon=method.horizon,
         step_px=task_step(env, step), max_step_px=env.task_spec.max_step_px, risk=method.risk,
-        state_cost=occlusion, frame=planner_frame(env),
+        state_cost=occlusion, frame=frame_of(env),
     )  # fmt: skip
 
 
@@ -145,25 +146,23 @@ def evaluate_controller(
     return out
 
 
-def demo_transitions(task: str, buffer, *, num_demos: int, seed: int) -> dict:
-    """Demonstrations of a task that has no scripted video demonstrator (a 3-D task seen by a
-    stereo camera), as transitions in the task's frame into ``buffer``.
-
-    For now they are the Jacobian servo's on the simulator
-    (:func:`tissuerl.demos.record_servo_demos`, episode seeds ``6000 + 100 * seed`` on); this
-    is the one place to swap in stereo demonstration videos.
+def demo_transitions(task: str, buffer, work: Path, *, num_demos: int, seed: int) -> dict:
+    """Demonstrations of a task seen by a stereo camera, as transitions in the task's frame
+    into ``buffer``: the Jacobian servo's on the simulator, recorded as stereo videos (both
+    views in one lossless file, the sidecar naming the calibration) under ``work`` and tracked
+    back (:func:`tissuerl.demos.record_stereo_demos`, then
+    :func:`~tissuerl.demos.load_stereo_demonstrations`); episode seeds ``6000 + 100 * seed`` on.
 
     Returns:
-        Plain data on the demonstrations (their source and transition count).
+        Plain data on the demonstrations (their source, seeds and the load's summary).
     """
-    import tissuerl
-    from tissuerl.demos import record_servo_demos
+    from tissuerl.demos import load_stereo_demonstrations, record_stereo_demos
 
-    env = tissuerl.make(task, obs_source="state")
     seeds = range(6000 + 100 * seed, 6000 + 100 * seed + num_demos)
-    count = record_servo_demos(env, buffer, seeds=seeds)
-    env.close()
-    return {"demo_source": "servo", "demo_seeds": list(seeds), "demo_count": count}
+    recorded = record_stereo_demos(task, seeds, work / "demos")
+    paths = [r.demonstration.path for r in recorded]
+    loaded = load_stereo_demonstrations(paths, buffer=buffer, progress=False, verbose=False)
+    return {"demo_source": "stereo videos", "demo_seeds": list(seeds), "demo_count": loaded.kept}
 
 
 # -- the modes ----------------------------------------------------------------------------------
@@ -199,8 +198,8 @@ def _lfd(cell: Cell, work: Path) -> tuple[dict[str, Controller], dict]:
                 "unset"
             )
         buffer = make_buffer(100_000, seed=seed)
-        info = demo_transitions(cell.task, buffer, num_demos=m.demos, seed=seed)
-        summary = f"{len(buffer)} transitions of {m.demos} servo demonstration(s)"
+        info = demo_transitions(cell.task, buffer, work, num_demos=m.demos, seed=seed)
+        summary = f"{len(buffer)} transitions of {m.demos} stereo demonstration video(s)"
         env = tissuerl.make(cell.task, obs_source="state")
     else:  # the same calls in the same order as ever: the same numbers for the same seeds
         if m.demo_path is not None:

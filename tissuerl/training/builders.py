@@ -27,7 +27,6 @@ __all__ = [
     "make_planner",
     "model_members",
     "parse_step",
-    "planner_frame",
     "task_step",
 ]
 
@@ -35,9 +34,10 @@ __all__ = [
 DEFAULT_MEMBERS = 5
 
 #: Hidden layers of the world model per frame: the paper's 2 x 12 for its 16 -> 8 image map;
-#: the camera frame's 24 -> 12 map gets 2 x 32 (on the 3-D task, LfD from three
-#: demonstrations reached 3 of 10 tuning targets with 2 x 12 and 8 of 10 with 2 x 32).
-DEFAULT_HIDDEN = {"image": (12, 12), "camera": (32, 32)}
+#: the camera frame's 24 -> 12 map gets 3 x 32. On the 3-D task, LfD from three stereo
+#: demonstration videos reached 3 of 10 tuning targets with 2 x 12, 12 of 20 with 2 x 32,
+#: 6 of 10 with 2 x 64 and 15 of 20 with 3 x 32 (seeds 5000-5019, 150 actions, N = 3,000).
+DEFAULT_HIDDEN = {"image": (12, 12), "camera": (32, 32, 32)}
 
 
 def make_planner(
@@ -81,19 +81,6 @@ def task_step(env, step: str | float | None = "variable") -> float | StepSchedul
             f"schedule in its frame's unit ({schedule}): use 'variable' or a step in that unit"
         )
     return parse_step(step)
-
-
-def planner_frame(env) -> Frame | None:
-    """The ``frame`` to build ``env``'s planners with: ``env.frame``, or ``None`` (the model's
-    own) on the image frame.
-
-    Why not ``IMAGE`` itself: a deep-copied learner's model (LfD's per-target copies) holds a
-    copy of ``IMAGE``, not ``IMAGE``, and :class:`~tissuerl.planners.RandomShooting` takes its
-    image fast path (another order of the five moves) only for ``IMAGE`` itself; passing it
-    would change the candidates, and the numbers, of the paper's tasks' runs.
-    """
-    frame = getattr(env, "frame", IMAGE)
-    return None if frame == IMAGE else frame
 
 
 def explore_step(env, default: float) -> float:

@@ -20,7 +20,6 @@ from tissuerl.training.builders import (
     explore_step,
     make_learner_parts,
     make_planner,
-    planner_frame,
     task_step,
 )
 from tissuerl.training.config import LfDConfig, MBRLConfig
@@ -119,7 +118,7 @@ def explore_with_snapshots(
     )
     planner = make_planner(
         planner, model, workspace_px=env.workspace_px, step_px=config.explore_step_px,
-        seed=config.seed, risk=risk, frame=planner_frame(env), **mpc,
+        seed=config.seed, risk=risk, frame=frame_of(env), **mpc,
     )  # fmt: skip
     marks = {round(f * config.exploration_actions): f for f in fractions}
     snapshots: dict[float, dict] = {}
@@ -161,7 +160,7 @@ def evaluate(
     step_px = task_step(env) if step_px is None else step_px
     planner = make_planner(
         planner, model, workspace_px=env.workspace_px, step_px=step_px, seed=seed, risk=risk,
-        frame=planner_frame(env), **mpc,
+        frame=frame_of(env), **mpc,
     )  # fmt: skip
     return control(
         env,
@@ -210,7 +209,7 @@ def evaluate_lfd(
         learner = copy.deepcopy(pretrained)
         mpc_i = make_planner(
             planner, learner.model, workspace_px=env.workspace_px, seed=config.seed + i,
-            risk=risk, step_px=task_step(env), frame=planner_frame(env), **mpc,
+            risk=risk, step_px=task_step(env), frame=frame_of(env), **mpc,
         )  # fmt: skip
         results.append(
             control(
