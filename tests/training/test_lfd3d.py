@@ -27,7 +27,8 @@ from tissuerl.training.builders import make_learner_parts
 pytestmark = pytest.mark.slow
 
 #: Targets of ten that must be reached: measured 7 (best errors 2.7-3.9 mm² on those), with room
-#: for two of the four that end at 3.85-3.94 mm² to flip on another CPU's floating point.
+#: for two of the four that end at 3.85-3.94 mm² to flip on another CPU's floating point. The
+#: same MPC over an untrained model reaches 1 of these 10: the check fails without the demos.
 REACHED = 5
 
 
