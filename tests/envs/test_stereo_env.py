@@ -86,5 +86,5 @@ def test_a_millimetre_planner_needs_a_millimetre_step():
         RandomShooting(model, workspace_px=env.workspace_px)
     planner = RandomShooting(model, num_candidates=200, step_px=env.task_spec.step_schedule, seed=0)
     action = planner(env.reset())["action"]
-    assert action.shape == (2, 3) and float(action.abs().max()) <= 1.0
+    assert action.shape == (2, 3) and float(action.abs().max()) <= 1.5  # the largest step
     env.close()

@@ -167,7 +167,7 @@ def test_task_cards_quick_3d(tmp_path):
     assert c["initial"]["travel_mm_median"] > 0
     for method in ("jacobian", "lfd", "rl"):
         assert len(c[method]["actions"]) == 1 and "final_error_mm2" in c[method]
-    assert c["lfd"]["demo_source"] == "servo"
+    assert c["lfd"]["demo_source"] == "stereo videos"
     figure(r"^initial error mm²\s+median NUMBER", stdout)
     figure(r"^speed\s+NUMBER periods/s", stdout)
     assert (
