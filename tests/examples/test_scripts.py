@@ -89,6 +89,15 @@ def test_bench_env3d(tmp_path):
     assert figure(r"displacement from rest: NUMBER mm", stdout) > 1.0  # the moves move it
 
 
+def test_bench_stereo(tmp_path):
+    stdout = run("benchmarks/bench_stereo.py", ["--pairs", "10", "--repeats", "1"], tmp_path)
+    figure(r"StereoTracker.update: median NUMBER ms / p90 NUMBER ms wall", stdout)
+    figure(r"MarkerTracker.track \(one view, baseline\): median NUMBER", stdout)
+    assert figure(r"pair / single-view frame: NUMBERx", stdout) > 1.0  # two views cost more
+    # the drawn pairs are tracked, not only timed: the 3-D error stays sub-millimetre
+    assert figure(r"3-D error over the run: mean NUMBER mm", stdout) < 0.5
+
+
 def test_bench_study(tmp_path):
     stdout = run("benchmarks/bench_study.py", ["--quick"], tmp_path)
     for workers in (1, 2):
