@@ -48,11 +48,17 @@ def build_scene(cfg: SceneConfig) -> mjcf.RootElement:
     marker_nodes = _add_nodes(root, cfg)
     _add_springs(root, cfg)
     _add_grippers(root, cfg, marker_nodes)
+    make_markers_emissive(root)
+    return root
+
+
+def make_markers_emissive(root: mjcf.RootElement) -> None:
+    """Give every ``*marker*`` geom an emissive material: markers keep their exact colour
+    under any lighting, which the trackers' colour classes rely on."""
     root.asset.add("material", name="emissive", emission=1.0, specular=0, shininess=0)
     for geom in root.find_all("geom"):
         if geom.name and "marker" in geom.name:
             geom.material = "emissive"
-    return root
 
 
 def _add_options_and_camera(root: mjcf.RootElement, cfg: SceneConfig) -> None:

@@ -25,7 +25,7 @@ import math
 
 from dm_control import mjcf
 
-from tissuerl.envs.scene import BLUE, GREEN, GRIPPER_RGBA, TISSUE_RGBA
+from tissuerl.envs.scene import BLUE, GREEN, GRIPPER_RGBA, TISSUE_RGBA, make_markers_emissive
 from tissuerl.envs.scene3d_config import Scene3DConfig
 from tissuerl.envs.scene_config import node_name
 
@@ -51,10 +51,7 @@ def build_scene3d(cfg: Scene3DConfig) -> mjcf.RootElement:
     marker_nodes = _add_nodes(root, cfg)
     _add_springs(root, cfg)
     _add_grippers(root, cfg, marker_nodes)
-    root.asset.add("material", name="emissive", emission=1.0, specular=0, shininess=0)
-    for geom in root.find_all("geom"):
-        if geom.name and "marker" in geom.name:
-            geom.material = "emissive"
+    make_markers_emissive(root)
     return root
 
 

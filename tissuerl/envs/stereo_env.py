@@ -193,11 +193,10 @@ class StereoTissueEnv(TaskEnv):
         return self.tasks[index].settled_tissue(wrist_px)
 
     def _move_wrists(self, desired_px: np.ndarray) -> np.ndarray:
-        residuals = []
-        for i, (task, desired) in enumerate(zip(self.tasks, desired_px, strict=True)):
-            residuals.append(task.sim.move_wrists(desired, self.config.control_period))
-            task.check_valid(f"tissue {i} at step {self._steps[i] + 1}")
-        return np.stack(residuals)
+        # TissueSim3D.move_wrists raises TissueSimulationError itself on diverged physics
+        period = self.config.control_period
+        moves = zip(self.tasks, desired_px, strict=True)
+        return np.stack([task.sim.move_wrists(desired, period) for task, desired in moves])
 
     def _read(self) -> dict[str, np.ndarray]:
         sims = [t.sim for t in self.tasks]

@@ -13,7 +13,6 @@ import dataclasses
 import numpy as np
 
 from tissuerl.envs.scene3d import Scene3DConfig
-from tissuerl.envs.sim import TissueSimulationError
 from tissuerl.envs.sim3d import TissueSim3D
 from tissuerl.frames import CAMERA, Frame
 from tissuerl.planners.schedule import StepSchedule
@@ -139,15 +138,6 @@ class Tissue3DTask:
         low[:, 2] = self.rest_wrist_mm[:, 2] - self.config.lift_mm  # -z: towards the camera
         return np.stack([low, self.rest_wrist_mm + half], axis=1)
 
-    def check_valid(self, where: str) -> None:
-        """Raise :class:`TissueSimulationError` if the physics diverged."""
-        if self.sim.diverged or not np.all(np.isfinite(self.sim.data.qpos)):
-            self.sim.diverged = False
-            raise TissueSimulationError(
-                f"{where}: the physics diverged (unstable accelerations); lower "
-                "Scene3DConfig.timestep or the spring stiffnesses"
-            )
-
     def initialize_episode(self, random_state: np.random.Generator) -> None:
         """Put the tissue in its starting state: at rest on the support."""
         del random_state  # no per-episode randomisation yet: every episode starts at rest
@@ -171,7 +161,6 @@ class Tissue3DTask:
         try:
             self.sim.reset()
             self.settle_at(wrist_mm)
-            self.check_valid("settling a target")
             return self.sim.tissue_mm()
         finally:
             self.sim.set_state(saved)
