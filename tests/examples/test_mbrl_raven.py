@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -175,6 +176,28 @@ def test_a_named_task_in_both_modes(task, mode, tmp_path):
     assert (floor > 0) == (task == "unreachable")
     assert summary["success_px2"] == pytest.approx(50.0 + floor)
     assert summary["success"] == (summary["final_error_px2"] < summary["success_px2"])
+
+
+@pytest.mark.parametrize("mode", ["lfd", "rl"])
+def test_the_3d_task_runs_end_to_end_in_millimetres(mode, tmp_path):
+    """``--task tissue3d``: LfD records a stereo demonstration video and learns from it, RL
+    explores with the seven moves; the summary is in mm², the video shows both views."""
+    mbrl_raven = in_process()
+    out = tmp_path / mode
+    extra = ["--num-demos", "1", "--pretrain-steps", "30"] if mode == "lfd" else RL[2:]
+    summary = mbrl_raven.main(
+        ["--task", "tissue3d", "--mode", mode, *extra, *TINY, "--obs", "state",
+         "--budget", "30", "--max-actions", "2", "--out", str(out)]
+    )  # fmt: skip
+    assert summary["success_mm2"] == 4.0 and "final_error_px2" not in summary
+    assert summary["success"] == (summary["final_error_mm2"] < 4.0)
+    assert len(summary["target_mm"]) == 4 and len(summary["target_mm"][0]) == 3
+    if mode == "lfd":
+        assert summary["demo_transitions"] > 10 and list((out / "demos").glob("*.mkv"))
+    else:
+        assert summary["exploration_actions"] == 30
+    frame = cv2.VideoCapture(str(out / "run.mp4")).read()[1]
+    assert frame.shape == (482, 2 * 644, 3)  # left | right
 
 
 def test_demonstrations_from_another_camera_through_a_homography(tmp_path):
