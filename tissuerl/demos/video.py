@@ -151,6 +151,16 @@ class DemoRecorder:
         """
         if self.demonstration is not None:
             return self.demonstration
+        meta = self._finish()
+        self._move_into_place()
+        meta.write(sidecar_path(self.path))
+        self.demonstration = Demonstration(self.path, meta)
+        return self.demonstration
+
+    def _finish(self) -> DemoMetadata:
+        """Closes the temporary video and reads it back against its checksums; returns the
+        metadata it would have (a :class:`~tissuerl.demos.StereoRecorder` finishes both views
+        before it moves either into place)."""
         if self._writer is None:
             raise DemoError(self.path, "no frames were recorded")
         self._writer.release()
@@ -174,11 +184,11 @@ class DemoRecorder:
                 f"the recording does not read back as written ({exc.problem}); this "
                 "OpenCV/FFmpeg build does not store FFV1 losslessly",
             ) from exc
+        return meta
+
+    def _move_into_place(self) -> None:
         os.replace(self._partial, self.path)
         self._remove_folder()
-        meta.write(sidecar_path(self.path))
-        self.demonstration = Demonstration(self.path, meta)
-        return self.demonstration
 
     def abort(self) -> None:
         """Drops everything recorded so far."""
@@ -289,18 +299,24 @@ class Demonstration:
             raise DemoError(self.path, "unreadable video: OpenCV's FFmpeg cannot open it")
         return cap
 
+    def probe(self) -> tuple[int, int, int, float]:
+        """``(frames, width, height, fps)`` as the container says, without decoding (the
+        frame count is its estimate, from the duration)."""
+        cap = self._open()
+        try:
+            props = (cv2.CAP_PROP_FRAME_COUNT, cv2.CAP_PROP_FRAME_WIDTH, cv2.CAP_PROP_FRAME_HEIGHT)
+            return (*(int(cap.get(p)) for p in props), float(cap.get(cv2.CAP_PROP_FPS)))
+        finally:
+            cap.release()
+
     def check(self) -> None:
         """Checks the video against its sidecar (size, frame rate) without decoding it all.
 
         Raises:
             DemoError: naming the file and the disagreement.
         """
-        cap = self._open()
-        try:
-            size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-            fps = float(cap.get(cv2.CAP_PROP_FPS))
-        finally:
-            cap.release()
+        _, *size, fps = self.probe()
+        size = tuple(size)
         m = self.metadata
         if size != (m.width, m.height):
             raise DemoError(
