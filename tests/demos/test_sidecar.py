@@ -54,7 +54,7 @@ def test_round_trip_and_format_versions(tmp_path):
         ("3.5", "(top level)", "got 3.5"),
         ('"demo"', "(top level)", 'got "demo"'),
         ("{}", "format_version", "missing"),
-        ('{"format_version": 4}', "format_version", "newer than this tissuerl reads"),
+        ('{"format_version": 5}', "format_version", "newer than this tissuerl reads"),
     ],
 )
 def test_not_a_sidecar_object(tmp_path, text, field, problem):

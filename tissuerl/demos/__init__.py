@@ -18,7 +18,10 @@ the learner sees only the video. Here:
   the tissue plane into this camera's images (``load_demonstrations(..., homography=H)``).
 - Stereo demonstrations of the 3-D task: :func:`record_stereo_demos` /
   :class:`StereoDemonstrator` record both views side by side in one FFV1 video
-  (:func:`join_views`) with a sidecar naming the stereo calibration (:class:`StereoInfo`);
+  (:func:`join_views`) or, with ``layout="two_files"``, one FFV1 video per view, with a
+  sidecar naming the stereo calibration (:class:`StereoInfo`) and, in two files, both views'
+  files; :class:`StereoRecorder` records any camera's pairs so, and
+  :class:`StereoDemonstration` reads either layout back as verified ``(left, right)`` pairs;
   :func:`load_stereo_demonstrations` tracks them in 3-D and stores camera-frame transitions
   (``tissue_mm``, ``robot_mm``, ``action`` in mm) in a ``MixedReplayBuffer(frame=CAMERA)``.
 
@@ -51,8 +54,10 @@ __all__ = [
     "ScriptedRecording",
     "SimCamera",
     "SimDriver",
+    "StereoDemonstration",
     "StereoDemonstrator",
     "StereoInfo",
+    "StereoRecorder",
     "StereoRecording",
     "TeleopSession",
     "UnverifiedDemoWarning",
@@ -92,8 +97,10 @@ _WHERE = {
     "ScriptedRecording": "scripted",
     "SimCamera": "simdrive",
     "SimDriver": "simdrive",
+    "StereoDemonstration": "stereo_video",
     "StereoDemonstrator": "stereo",
     "StereoInfo": "views",
+    "StereoRecorder": "stereo_video",
     "StereoRecording": "stereo",
     "TeleopSession": "teleop",
     "UnverifiedDemoWarning": "metadata",

@@ -4,6 +4,7 @@ Examples::
 
     tissuerl-demo record demos --num 3 --seed 0       # three scripted demonstrations
     tissuerl-demo record demos3d --task tissue3d      # stereo: both views in one video
+    tissuerl-demo record demos3d --task tissue3d --layout two-files   # one video per view
     tissuerl-demo teleop demos/mine.mkv --seed 1       # drive with WASD / arrows, Q to stop
     tissuerl-demo inspect demos/demo_000.mkv --plot demo_000_error.png
     tissuerl-demo load demos/*.mkv                     # transitions kept and dropped
@@ -45,6 +46,7 @@ def _record(args: argparse.Namespace) -> int:
             seeds=range(args.seed, args.seed + args.num),
             out_dir=args.out_dir,
             max_actions=args.max_actions,
+            layout=args.layout.replace("-", "_"),
             verbose=True,
         )
         print(f"recorded {len(recs)} stereo demonstrations in {time.perf_counter() - t0:.1f} s")
@@ -110,10 +112,16 @@ def _fail(message: str, status: int = 2) -> int:
     return status
 
 
-def _sidecar_of(path: Path):
+def _is_stereo(path: Path) -> bool:
+    """Whether ``path`` names a stereo demonstration (or its sidecar), by its sidecar."""
     from tissuerl.demos.metadata import DemoMetadata, sidecar_path
+    from tissuerl.demos.stereo_video import demonstration_path
 
-    return DemoMetadata.read(sidecar_path(path), video=path)
+    path = demonstration_path(path)
+    side = sidecar_path(path)
+    if path.suffix == ".bag" or not side.is_file():
+        return False
+    return DemoMetadata.read(side, video=path).is_stereo
 
 
 def _inspect_stereo(args: argparse.Namespace) -> int:
@@ -125,7 +133,9 @@ def _inspect_stereo(args: argparse.Namespace) -> int:
     s = m.stereo
     print(f"{args.path}")
     print(f"  source {m.source}, tissuerl {m.tissuerl_version}, codec {m.codec}")
-    print(f"  {m.num_frames} frames, {m.width}x{m.height}, {m.fps:g} fps, {m.duration_s:.1f} s")
+    print(
+        f"  {m.num_frames} stereo pairs, {m.width}x{m.height}, {m.fps:g} fps, {m.duration_s:.1f} s"
+    )
     print(f"  control period {m.control_period:g} s ({m.frames_per_period()} frames)")
     print("  classes: " + ", ".join(f"{c.name} x{c.num_points}" for c in m.classes))
     for line in s.summary().splitlines():
@@ -141,7 +151,7 @@ def _inspect_stereo(args: argparse.Namespace) -> int:
 def _inspect(args: argparse.Namespace) -> int:
     from tissuerl.demos.inspect import error_over_time, plot_error
 
-    if args.path.is_file() and _sidecar_of(args.path).is_stereo:
+    if _is_stereo(args.path):
         if args.plot:
             return _fail("--plot is for single-view demonstrations; this one is stereo")
         return _inspect_stereo(args)
@@ -163,7 +173,7 @@ def _inspect(args: argparse.Namespace) -> int:
 def _load(args: argparse.Namespace) -> int:
     from tissuerl.demos.loading import load_demonstrations
 
-    stereo = [p.is_file() and p.suffix != ".bag" and _sidecar_of(p).is_stereo for p in args.paths]
+    stereo = [_is_stereo(p) for p in args.paths]
     if any(stereo):
         if not all(stereo):
             return _fail("load stereo and single-view demonstrations separately")
@@ -194,7 +204,14 @@ def _parser() -> argparse.ArgumentParser:
         "--task",
         default="paper",
         help="registered task (its demonstrations' tissue); a stereo task (tissue3d) records "
-        "both views side by side",
+        "both views, as --layout says",
+    )
+    r.add_argument(
+        "--layout",
+        choices=("side-by-side", "two-files"),
+        default="side-by-side",
+        help="stereo tasks: both views side by side in one video (X.mkv), or one video per "
+        "view (X.left.mkv, X.right.mkv; the sidecar X.mkv.json names both)",
     )
     r.add_argument("--frames-per-period", type=int, default=1, help="video frames per 0.5 s")
     r.add_argument(

@@ -90,10 +90,10 @@ def stereo_error_over_time(
             has no targets.
     """
     path = Path(path)
-    meta, cal, frames = open_stereo(path)
+    meta, cal, pairs = open_stereo(path)
     if meta.stereo.targets_mm is None:
         raise DemoError(path, "the sidecar has no stereo.targets_mm, so there is no error")
-    positions, _ = track_stereo_demonstration(frames, meta, cal, path=path)
+    positions, _ = track_stereo_demonstration(pairs, meta, cal, path=path)
     k = meta.frames_per_period()
     tissue = positions[tissue_class][::k]
     err = ((tissue - np.asarray(meta.stereo.targets_mm)) ** 2).sum(axis=(-2, -1))

@@ -204,7 +204,10 @@ def _mapped(tracked: _Tracked, homography: np.ndarray) -> _Tracked:
 
 
 def _open(path: Path) -> tuple[DemoMetadata, Iterator[np.ndarray]]:
-    if not path.exists():
+    from tissuerl.demos.metadata import sidecar_path
+
+    # A two-file stereo demonstration is its sidecar and two view files, no file of its own.
+    if not path.exists() and not sidecar_path(path).is_file():
         raise DemoError(path, "no such file")
     if path.suffix.lower() == ".bag":
         from tissuerl.demos.rosbag import BagDemonstration
@@ -213,13 +216,14 @@ def _open(path: Path) -> tuple[DemoMetadata, Iterator[np.ndarray]]:
     else:
         from tissuerl.demos.video import Demonstration
 
-        demo = Demonstration(path)
-        if demo.metadata.is_stereo:
+        meta = DemoMetadata.read(sidecar_path(path), video=path)
+        if meta.is_stereo:
             raise DemoError(
                 path,
-                "a stereo demonstration (both views side by side, positions in mm): load it "
+                f"a stereo demonstration ({meta.stereo.layout}, positions in mm): load it "
                 "with load_stereo_demonstrations",
             )
+        demo = Demonstration(path, meta)
         demo.check()  # size and frame rate against the sidecar, before anything else
     return demo.metadata, demo.frames()
 

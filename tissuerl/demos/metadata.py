@@ -6,7 +6,8 @@ layout (which labels the tracks), the targets, where the frames came from and th
 version that wrote it; from format 2 on also the video's size in bytes and a checksum of
 every frame's decoded pixels, which the loaders verify. Format 3 is a stereo demonstration:
 both views side by side in each frame, and a ``"stereo"`` object naming the calibration
-(:class:`~tissuerl.demos.views.StereoInfo`).
+(:class:`~tissuerl.demos.views.StereoInfo`); format 4 adds the two-file layout, one video
+per view, each named in ``stereo.views`` with its own size and checksums.
 
 Every sidecar is checked against one schema (:func:`check_sidecar`) before anything else
 reads it: a JSON value that is not the expected object, a missing or unknown field, a wrong
@@ -30,17 +31,19 @@ from tissuerl.demos.schema import (
     CHECKSUM_ALGORITHM,
     FORMAT_VERSION,
     STEREO_FORMAT_VERSION,
+    TWO_FILES_FORMAT_VERSION,
     SidecarFieldError,
     check_sidecar,
     no_duplicate_keys,
 )
-from tissuerl.demos.views import StereoInfo
+from tissuerl.demos.views import StereoInfo, view_of
 from tissuerl.vision.config import ColorClass, TrackerConfig
 
 __all__ = [
     "CHECKSUM_ALGORITHM",
     "FORMAT_VERSION",
     "STEREO_FORMAT_VERSION",
+    "TWO_FILES_FORMAT_VERSION",
     "DemoError",
     "DemoMetadata",
     "SidecarFieldError",
@@ -116,7 +119,7 @@ class DemoMetadata:
         fps: Frame rate of the video, frames per second of (simulated or real) time.
         control_period: Seconds between robot commands; loading samples a frame every
             ``fps * control_period`` frames.
-        width: Frame width, pixels.
+        width: Frame width, pixels (of a stereo pair, ``2 * view_width``, in either layout).
         height: Frame height, pixels.
         num_frames: Frames in the video.
         classes: Marker colour classes (names, point counts, HSV thresholds) the tracker uses.
@@ -129,14 +132,15 @@ class DemoMetadata:
         codec: FourCC of the video codec.
         extra: Free-form JSON-able details (seed, demonstrator settings, ...).
         file_bytes: Size of the video (or bag) file, bytes, as recorded: a truncated file or
-            one with data appended fails before decoding. None for format 1 sidecars.
+            one with data appended fails before decoding. None for format 1 sidecars and
+            two-file stereo demonstrations (whose ``stereo.views`` hold each file's).
         frame_checksums: Per frame, :func:`frame_checksum` of its decoded RGB pixels (given
             with ``file_bytes``). None: a sidecar of format 1, written before tissuerl
             recorded checksums; its frames load unverified, with an
             :class:`UnverifiedDemoWarning`.
-        stereo: For a stereo demonstration (both views side by side in each frame, the
-            frame ``2 * view_width`` wide), the layout and the calibration
-            (:class:`~tissuerl.demos.views.StereoInfo`; sidecar format 3, with checksums);
+        stereo: For a stereo demonstration, the layout (both views side by side in each
+            frame, format 3 with checksums; or one file per view, format 4, the checksums in
+            its ``views``) and the calibration (:class:`~tissuerl.demos.views.StereoInfo`);
             None for a single view.
 
     Examples:
@@ -194,9 +198,20 @@ class DemoMetadata:
                 )
             object.__setattr__(self, "frame_checksums", sums)
         if self.stereo is not None:
-            if self.frame_checksums is None:
-                raise ValueError("DemoMetadata: a stereo demonstration needs frame checksums")
             s = self.stereo
+            if s.views is not None:
+                if self.frame_checksums is not None:
+                    raise ValueError(
+                        "DemoMetadata: a two-file stereo demonstration keeps its checksums per "
+                        "view file (stereo.views), not in frame_checksums"
+                    )
+                n = len(s.views["left"].frame_checksums)
+                if n != self.num_frames:
+                    raise ValueError(
+                        f"DemoMetadata has {n} checksums per view file for {self.num_frames} frames"
+                    )
+            elif self.frame_checksums is None:
+                raise ValueError("DemoMetadata: a stereo demonstration needs frame checksums")
             if (self.width, self.height) != (2 * s.view_width, s.view_height):
                 raise ValueError(
                     f"DemoMetadata: two {s.view_width}x{s.view_height} views side by side make "
@@ -210,8 +225,31 @@ class DemoMetadata:
 
     @property
     def verifiable(self) -> bool:
-        """Whether the sidecar holds the file size and per-frame checksums (format 2)."""
-        return self.frame_checksums is not None
+        """Whether the sidecar holds the file size and per-frame checksums (format 2 on; of
+        each view's file in a two-file stereo demonstration)."""
+        return self.frame_checksums is not None or self._two_files
+
+    @property
+    def _two_files(self) -> bool:
+        return self.stereo is not None and self.stereo.views is not None
+
+    def view(self, view: str) -> DemoMetadata:
+        """One view's file of a two-file stereo demonstration, as a single-view sidecar
+        would describe it (the view's size, file size and checksums), to read it with.
+
+        Raises:
+            ValueError: not a two-file stereo demonstration.
+        """
+        if not self._two_files:
+            raise ValueError("DemoMetadata.view is for two-file stereo demonstrations")
+        s, f = self.stereo, self.stereo.views[view]
+        return self.with_(
+            width=s.view_width,
+            height=s.view_height,
+            file_bytes=f.file_bytes,
+            frame_checksums=f.frame_checksums,
+            stereo=None,
+        )
 
     # -- derived -----------------------------------------------------------------------------
     @property
@@ -246,10 +284,15 @@ class DemoMetadata:
     # -- JSON --------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able dictionary (the sidecar's content): format 2, or 1 without checksums,
-        or 3 for a stereo demonstration."""
-        version = FORMAT_VERSION if self.verifiable else 1
+        3 for a stereo demonstration, 4 for one in two files."""
+        if self._two_files:
+            version = TWO_FILES_FORMAT_VERSION
+        elif self.is_stereo:
+            version = STEREO_FORMAT_VERSION
+        else:
+            version = FORMAT_VERSION if self.verifiable else 1
         d = {
-            "format_version": STEREO_FORMAT_VERSION if self.is_stereo else version,
+            "format_version": version,
             "fps": self.fps,
             "control_period": self.control_period,
             "width": self.width,
@@ -272,7 +315,9 @@ class DemoMetadata:
             "tissuerl_version": self.tissuerl_version,
             "extra": dict(self.extra),
         }
-        if self.verifiable:
+        if self._two_files:
+            d["file_bytes"] = d["checksums"] = None  # each view file's are in "stereo"
+        elif self.verifiable:
             d["file_bytes"] = self.file_bytes
             d["checksums"] = {"algorithm": CHECKSUM_ALGORITHM, "frames": list(self.frame_checksums)}
         if self.is_stereo:
@@ -321,6 +366,13 @@ class DemoMetadata:
         path = Path(path)
         if not path.is_file():
             owner = Path(video) if video is not None else path
+            pair = view_of(owner)
+            if pair is not None and sidecar_path(pair[0]).is_file():
+                raise DemoError(
+                    owner,
+                    f"the {pair[1]} view of the two-file stereo demonstration {pair[0]}: load "
+                    f"that (or its sidecar {sidecar_path(pair[0]).name}), which names both views",
+                )
             raise DemoError(
                 owner,
                 f"no sidecar {path.name} beside it; every demonstration needs one (written by "

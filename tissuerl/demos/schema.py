@@ -5,7 +5,9 @@ arguments or raises :class:`SidecarFieldError` naming the first field at fault: 
 is not the expected object, a missing or unknown field, a wrong type (a boolean is no
 number), NaN, a negative or an absurdly large number. A stereo demonstration's sidecar
 (format 3) adds a ``"stereo"`` object (:class:`~tissuerl.demos.views.StereoInfo`), checked
-here too, its calibration included.
+here too, its calibration included; format 4 adds the two-file layout, whose
+``stereo.views`` name each view's file with its size and checksums (the top level's
+``file_bytes`` and ``checksums`` are null then).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from tissuerl.demos.views import LAYOUTS, StereoInfo
+from tissuerl.demos.views import LAYOUTS, VIEWS, StereoInfo, ViewFile
 from tissuerl.vision.calibration import CalibrationError, StereoCalibration
 from tissuerl.vision.config import ColorClass
 
@@ -21,16 +23,20 @@ __all__ = [
     "CHECKSUM_ALGORITHM",
     "FORMAT_VERSION",
     "STEREO_FORMAT_VERSION",
+    "TWO_FILES_FORMAT_VERSION",
     "SidecarFieldError",
     "check_sidecar",
     "no_duplicate_keys",
 ]
 
 # 1: no integrity data (still read, with an UnverifiedDemoWarning). 2: file_bytes, checksums
-# (what single-view recordings write). 3: format 2 plus "stereo" (stereo recordings).
+# (what single-view recordings write). 3: format 2 plus "stereo" (stereo recordings, both
+# views side by side). 4: format 3 plus the "two_files" layout (stereo.views; a tissuerl that
+# reads only 3 then says to upgrade instead of failing on an unknown field).
 FORMAT_VERSION = 2
 STEREO_FORMAT_VERSION = 3
-_NEWEST = STEREO_FORMAT_VERSION
+TWO_FILES_FORMAT_VERSION = 4
+_NEWEST = TWO_FILES_FORMAT_VERSION
 CHECKSUM_ALGORITHM = "blake2b-128"
 
 
@@ -78,6 +84,7 @@ _FIELDS_V1 = (
 )
 _FIELDS = {1: _FIELDS_V1, 2: (*_FIELDS_V1, "file_bytes", "checksums")}
 _FIELDS[3] = (*_FIELDS[2], "stereo")
+_FIELDS[4] = _FIELDS[3]
 _STEREO_FIELDS = (
     "layout",
     "view_width",
@@ -91,6 +98,7 @@ _STEREO_FIELDS = (
     "layout_mm",
     "targets_mm",
 )
+_VIEW_FIELDS = ("file", "file_bytes", "checksums")
 _CLASS_FIELDS = ("name", "num_points", "hsv_ranges", "min_area_px", "max_area_px")
 _CHECKSUM_FIELDS = ("algorithm", "frames")
 
@@ -195,25 +203,46 @@ def _color_class(value: Any, field: str) -> ColorClass:
         raise SidecarFieldError(field, str(exc)) from exc
 
 
-def _checksums(value: Any, num_frames: int) -> tuple[str, ...]:
-    c = _object(value, "checksums", _CHECKSUM_FIELDS)
+def _checksums(value: Any, num_frames: int, field: str = "checksums") -> tuple[str, ...]:
+    c = _object(value, field, _CHECKSUM_FIELDS)
     if c["algorithm"] != CHECKSUM_ALGORITHM:
         raise SidecarFieldError(
-            "checksums.algorithm",
+            f"{field}.algorithm",
             f"this tissuerl verifies {CHECKSUM_ALGORITHM!r}, got {_show(c['algorithm'])}",
         )
     frames = c["frames"]
     if not isinstance(frames, list) or len(frames) != num_frames:
         got = f"{len(frames)} entries" if isinstance(frames, list) else _show(frames)
         raise SidecarFieldError(
-            "checksums.frames", f"expected one checksum per frame ({num_frames}), got {got}"
+            f"{field}.frames", f"expected one checksum per frame ({num_frames}), got {got}"
         )
     for i, digest in enumerate(frames):
         if not (isinstance(digest, str) and len(digest) == 32 and _is_hex(digest)):
             raise SidecarFieldError(
-                f"checksums.frames[{i}]", f"expected 32 lowercase hex digits, got {_show(digest)}"
+                f"{field}.frames[{i}]", f"expected 32 lowercase hex digits, got {_show(digest)}"
             )
     return tuple(frames)
+
+
+def _views(value: Any, num_frames: int) -> dict[str, ViewFile]:
+    """``stereo.views``: per view its file, size and per-frame checksums (all frames each)."""
+    v = _object(value, "stereo.views", VIEWS)
+    out = {}
+    for name in VIEWS:
+        field = f"stereo.views.{name}"
+        e = _object(v[name], field, _VIEW_FIELDS)
+        if not _text(e["file"], f"{field}.file", 1000):
+            raise SidecarFieldError(f"{field}.file", "empty: expected the view's video file")
+        out[name] = ViewFile(
+            file=e["file"],
+            file_bytes=_int(e["file_bytes"], f"{field}.file_bytes", 1, _MAX_FILE_BYTES),
+            frame_checksums=_checksums(e["checksums"], num_frames, f"{field}.checksums"),
+        )
+    if out["left"].file == out["right"].file:
+        raise SidecarFieldError(
+            "stereo.views.right.file", f"the left view's file too ({_show(out['left'].file)})"
+        )
+    return out
 
 
 def _is_hex(text: str) -> bool:
@@ -244,12 +273,25 @@ def _mm_list(value: Any, field: str, num: int | None = None) -> tuple[tuple[floa
     )
 
 
-def _stereo(value: Any, width: int, height: int, counts: dict[str, int]) -> StereoInfo:
-    s = _object(value, "stereo", _STEREO_FIELDS)
-    if s["layout"] not in LAYOUTS:
+def _stereo(
+    value: Any, width: int, height: int, counts: dict[str, int], num_frames: int, version: int
+) -> StereoInfo:
+    if not isinstance(value, dict):
+        raise SidecarFieldError("stereo", f"expected a JSON object, got {_show(value)}")
+    if "layout" not in value:
+        raise SidecarFieldError("stereo.layout", "missing")
+    if value["layout"] not in LAYOUTS:
         raise SidecarFieldError(
-            "stereo.layout", f"this tissuerl reads {list(LAYOUTS)}, got {_show(s['layout'])}"
+            "stereo.layout", f"this tissuerl reads {list(LAYOUTS)}, got {_show(value['layout'])}"
         )
+    two_files = value["layout"] == "two_files"
+    if two_files and version < TWO_FILES_FORMAT_VERSION:
+        raise SidecarFieldError(
+            "stereo.layout",
+            f"'two_files' is a format {TWO_FILES_FORMAT_VERSION} layout, but format_version "
+            f"is {version}",
+        )
+    s = _object(value, "stereo", (*_STEREO_FIELDS, "views") if two_files else _STEREO_FIELDS)
     vw = _int(s["view_width"], "stereo.view_width", 1, _MAX_SIDE_PX)
     vh = _int(s["view_height"], "stereo.view_height", 1, _MAX_SIDE_PX)
     if (width, height) != (2 * vw, vh):
@@ -298,6 +340,14 @@ def _stereo(value: Any, width: int, height: int, counts: dict[str, int]) -> Ster
     for name in layout:
         if name not in counts:
             raise SidecarFieldError(f"stereo.layout_mm.{name}", f"no colour class {name!r}")
+    # Parsed before StereoInfo's own checks, so that their errors keep their fields.
+    parts = dict(
+        views=_views(s["views"], num_frames) if two_files else None,
+        layout_mm={n: _mm_list(p, f"stereo.layout_mm.{n}", counts[n]) for n, p in layout.items()},
+        targets_mm=None
+        if s["targets_mm"] is None
+        else _mm_list(s["targets_mm"], "stereo.targets_mm"),
+    )
     try:
         return StereoInfo(
             view_width=vw,
@@ -307,12 +357,7 @@ def _stereo(value: Any, width: int, height: int, counts: dict[str, int]) -> Ster
             calibration_checksum=digest,
             layout=s["layout"],
             task=task,
-            layout_mm={
-                n: _mm_list(p, f"stereo.layout_mm.{n}", counts[n]) for n, p in layout.items()
-            },
-            targets_mm=None
-            if s["targets_mm"] is None
-            else _mm_list(s["targets_mm"], "stereo.targets_mm"),
+            **parts,
         )
     except ValueError as exc:  # the checksum of the embedded calibration
         raise SidecarFieldError("stereo.calibration", str(exc)) from exc
@@ -322,8 +367,9 @@ def check_sidecar(d: Any) -> dict[str, Any]:
     """Checks a parsed sidecar against the schema; returns :class:`DemoMetadata`'s arguments.
 
     Every field is required (``targets`` may be null); format 2 adds ``file_bytes`` and
-    ``checksums``, format 3 (stereo) ``stereo``; nothing else is allowed at the top level,
-    in a colour class or in ``stereo``.
+    ``checksums``, format 3 (stereo) ``stereo``, format 4 the two-file layout (``stereo.views``
+    required, the top level's ``file_bytes`` and ``checksums`` null); nothing else is allowed
+    at the top level, in a colour class or in ``stereo``.
 
     Args:
         d: The sidecar's parsed JSON (any value).
@@ -373,11 +419,21 @@ def check_sidecar(d: Any) -> dict[str, Any]:
         codec=_text(d["codec"], "codec", 16),
         extra=_extra(d["extra"]),
     )
-    if version >= 2:
+    if version >= 3:
+        args["stereo"] = _stereo(
+            d["stereo"], args["width"], args["height"], counts, num_frames, version
+        )
+    if version >= 3 and args["stereo"].layout == "two_files":
+        for key in ("file_bytes", "checksums"):
+            if d[key] is not None:
+                raise SidecarFieldError(
+                    key,
+                    "must be null in a two-file stereo demonstration (each view's file has its "
+                    "own, in stereo.views)",
+                )
+    elif version >= 2:
         args["file_bytes"] = _int(d["file_bytes"], "file_bytes", 1, _MAX_FILE_BYTES)
         args["frame_checksums"] = _checksums(d["checksums"], num_frames)
-    if version >= 3:
-        args["stereo"] = _stereo(d["stereo"], args["width"], args["height"], counts)
     return args
 
 

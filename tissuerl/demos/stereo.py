@@ -1,11 +1,12 @@
-"""Scripted stereo demonstrations of the 3-D task: both views in one lossless video, recorded.
+"""Scripted stereo demonstrations of the 3-D task: both views in lossless video, recorded.
 
 The expert drives the true simulator (``obs_source="state"``) of a registered 3-D task
 (``"tissue3d"``, ``"tissue3d-lift"``) to the episode's target with a
 :class:`~tissuerl.planners.JacobianServo` in the camera frame (it probes each wrist
 coordinate, then servoes by Broyden updates), until the total error is below ``stop_mm2`` or
-after ``max_actions``. One stereo pair is recorded per control period, left | right in one
-FFV1 frame (:class:`~tissuerl.demos.DemoRecorder`), and the sidecar names the calibration
+after ``max_actions``. One stereo pair is recorded per control period
+(:class:`~tissuerl.demos.StereoRecorder`): left | right in one FFV1 frame, or each view in
+a FFV1 file of its own (``layout="two_files"``), and the sidecar names the calibration
 (:class:`~tissuerl.demos.views.StereoInfo`); the simulator's own transitions come back beside
 it to judge what loading the video makes of it.
 """
@@ -20,8 +21,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from tissuerl.demos.video import Demonstration, DemoRecorder
-from tissuerl.demos.views import StereoInfo, join_views
+from tissuerl.demos.stereo_video import StereoDemonstration, StereoRecorder
+from tissuerl.demos.views import StereoInfo
 
 __all__ = ["StereoDemonstrator", "StereoRecording", "record_stereo_demos"]
 
@@ -34,7 +35,7 @@ class StereoRecording:
     """A scripted stereo demonstration and the simulator's ground truth behind it.
 
     Attributes:
-        demonstration: The recorded video (both views side by side) and sidecar.
+        demonstration: The recorded video(s) and sidecar.
         truth: The simulator's transitions, ``[T]``: ``tissue_mm`` ``[T, P, 3]``,
             ``robot_mm`` ``[T, A, 3]``, ``action`` (the wrists' actual displacement, mm),
             ``("next", ...)`` and ``target_mm``; camera frame, float32.
@@ -43,7 +44,7 @@ class StereoRecording:
         seconds: Wall-clock time of the recording.
     """
 
-    demonstration: Demonstration
+    demonstration: StereoDemonstration
     truth: TensorDict
     commanded: torch.Tensor
     final_error_mm2: float
@@ -61,10 +62,12 @@ class StereoDemonstrator:
         max_step_px: The servo's per-wrist step bound, mm.
         calibration_file: Also save the calibration beside the video (``StereoCalibration.save``)
             and name it in the sidecar (it is embedded either way).
+        layout: ``"side_by_side"`` (both views in one video, ``X.mkv``) or ``"two_files"``
+            (``X.left.mkv`` and ``X.right.mkv``, the sidecar ``X.mkv.json`` naming both).
         **overrides: Configuration fields of the task (as :func:`tissuerl.make` takes them).
 
     Raises:
-        ValueError: the task is not in the camera frame.
+        ValueError: the task is not in the camera frame, or the layout is unknown.
 
     Examples:
         >>> demonstrator = StereoDemonstrator("tissue3d", max_actions=60)  # doctest: +SKIP
@@ -82,13 +85,18 @@ class StereoDemonstrator:
         probe_px: float = 0.5,
         max_step_px: float = 1.0,
         calibration_file: bool = True,
+        layout: str = "side_by_side",
         **overrides: object,
     ) -> None:
+        from tissuerl.demos.views import LAYOUTS
         from tissuerl.envs import make
         from tissuerl.frames import CAMERA
 
         if max_actions < 1:
             raise ValueError(f"max_actions must be >= 1, got {max_actions}")
+        if layout not in LAYOUTS:
+            raise ValueError(f"unknown stereo layout {layout!r}; choose one of {LAYOUTS}")
+        self.layout = layout
         self.task = task
         self.env = make(task, from_pixels=True, obs_source="state", **overrides)
         if getattr(self.env, "frame", None) is not CAMERA:
@@ -118,10 +126,11 @@ class StereoDemonstrator:
         )
 
     def record(self, path: str | Path, *, seed: int) -> StereoRecording:
-        """Records one demonstration to ``path`` (``.mkv``, its sidecar, the calibration file).
+        """Records one demonstration to ``path`` (its video(s), sidecar, calibration file).
 
         Args:
-            path: Video file to make.
+            path: The demonstration to make (``X.mkv``; in two files, ``X.left.mkv`` and
+                ``X.right.mkv`` beside its sidecar ``X.mkv.json``).
             seed: Seed of the episode (its target).
         """
         t0 = time.perf_counter()
@@ -149,8 +158,9 @@ class StereoDemonstrator:
         rows = {"tissue_mm": [td["tissue_mm"]], "robot_mm": [td["robot_mm"]]}
         commanded = []
         error = float(td["error_mm2"])
-        recorder = DemoRecorder(
+        recorder = StereoRecorder(
             path,
+            layout=self.layout,
             fps=1.0 / cfg.control_period,
             control_period=cfg.control_period,
             classes=self.classes,
@@ -169,14 +179,14 @@ class StereoDemonstrator:
             },
         )
         with recorder:
-            recorder.write(join_views(td["pixels"].numpy(), td["pixels_right"].numpy()))
+            recorder.write(td["pixels"].numpy(), td["pixels_right"].numpy())
             for _ in range(self.max_actions):
                 if error < self.stop_mm2:
                     break
                 td = servo(td.clone(False))
                 commanded.append(td["action"].clone())
                 td = env.step(td)["next"]
-                recorder.write(join_views(td["pixels"].numpy(), td["pixels_right"].numpy()))
+                recorder.write(td["pixels"].numpy(), td["pixels_right"].numpy())
                 rows["tissue_mm"].append(td["tissue_mm"])
                 rows["robot_mm"].append(td["robot_mm"])
                 error = float(td["error_mm2"])
@@ -224,10 +234,13 @@ def record_stereo_demos(
     max_actions: int = 60,
     stop_mm2: float = 1.0,
     calibration_file: bool = True,
+    layout: str = "side_by_side",
     prefix: str = "stereo",
     verbose: bool = False,
 ) -> list[StereoRecording]:
-    """Records one stereo demonstration per seed (``{prefix}_{seed:03d}.mkv`` in ``out_dir``).
+    """Records one stereo demonstration per seed (``{prefix}_{seed:03d}.mkv`` in ``out_dir``;
+    in two files ``{prefix}_{seed:03d}.left.mkv``, ``.right.mkv`` and the sidecar
+    ``{prefix}_{seed:03d}.mkv.json``).
 
     Args:
         task: A registered task in the camera frame.
@@ -237,6 +250,7 @@ def record_stereo_demos(
         stop_mm2: Stop a demonstration below this total error, mm².
         calibration_file: Save ``stereo_calibration.json`` in ``out_dir`` and name it in
             each sidecar (the calibration is embedded either way).
+        layout: ``"side_by_side"`` (one video) or ``"two_files"`` (one per view).
         prefix: File name prefix.
         verbose: Print one line per demonstration.
 
@@ -246,15 +260,20 @@ def record_stereo_demos(
     out_dir = Path(out_dir)
     recordings = []
     with StereoDemonstrator(
-        task, max_actions=max_actions, stop_mm2=stop_mm2, calibration_file=calibration_file
+        task,
+        max_actions=max_actions,
+        stop_mm2=stop_mm2,
+        calibration_file=calibration_file,
+        layout=layout,
     ) as demo:
         for seed in seeds:
             rec = demo.record(out_dir / f"{prefix}_{int(seed):03d}.mkv", seed=int(seed))
             if verbose:
                 m = rec.demonstration.metadata
+                files = ", ".join(str(f) for f in rec.demonstration.files)
                 print(
-                    f"{rec.demonstration.path}: {rec.truth.shape[0]} actions, {m.num_frames} "
-                    f"stereo frames, final error {rec.final_error_mm2:.2f} mm^2, "
+                    f"{files}: {rec.truth.shape[0]} actions, {m.num_frames} "
+                    f"stereo pairs, final error {rec.final_error_mm2:.2f} mm^2, "
                     f"{rec.seconds:.1f} s"
                 )
             recordings.append(rec)

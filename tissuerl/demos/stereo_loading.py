@@ -1,8 +1,9 @@
 """From stereo demonstration videos to camera-frame transitions, through vision alone.
 
-Each frame of a stereo demonstration holds both views side by side (sidecar format 3,
-:class:`~tissuerl.demos.views.StereoInfo`). Every frame is split into its views and tracked
-by a :class:`~tissuerl.vision.StereoTracker` built from the sidecar's calibration and colour
+A stereo demonstration holds both views side by side in each frame (sidecar format 3) or
+one file per view (format 4, :class:`~tissuerl.demos.views.StereoInfo`); either is read as
+verified ``(left, right)`` pairs (:class:`~tissuerl.demos.StereoDemonstration`), each pair
+tracked by a :class:`~tissuerl.vision.StereoTracker` built from the sidecar's calibration and colour
 classes and started from its first-frame layout (mm); positions are the raw triangulations
 (the 3-D filter's estimate lags a moving marker), and actions the wrists' measured
 displacement over each control period, millimetres in the left camera's frame
@@ -11,8 +12,9 @@ was not triangulated (hidden in a view, or its views do not match under the cali
 a lost track or a possible label swap is dropped and counted, never bridged.
 
 Before tracking, the first pair is checked for swapped views: markers that triangulate
-behind the cameras (negative disparity) when taken as ``left | right`` but in front of them
-as ``right | left`` mean the halves were recorded the wrong way round.
+behind the cameras (negative disparity) when taken as ``(left, right)`` but in front of them
+as ``(right, left)`` mean the views were recorded (or, in two files, named) the wrong way
+round.
 """
 
 from __future__ import annotations
@@ -29,7 +31,6 @@ from tensordict import TensorDict
 
 from tissuerl.demos.loading import DemoSummary, FileSummary, _periods_checked
 from tissuerl.demos.metadata import DemoError, DemoMetadata
-from tissuerl.demos.views import split_views
 from tissuerl.vision.calibration import CalibrationError, StereoCalibration, triangulate
 from tissuerl.vision.config import StereoConfig
 from tissuerl.vision.stereo import StereoTracker
@@ -46,32 +47,28 @@ REASONS = ("lost", "untriangulated", "swap")
 
 def open_stereo(
     path: str | Path, calibration: StereoCalibration | None = None
-) -> tuple[DemoMetadata, StereoCalibration, Iterator[np.ndarray]]:
-    """Opens a stereo demonstration: its sidecar, its calibration and its verified frames.
+) -> tuple[DemoMetadata, StereoCalibration, Iterator[tuple[np.ndarray, np.ndarray]]]:
+    """Opens a stereo demonstration: its sidecar, its calibration and its verified pairs.
 
     Args:
-        path: The video (``.mkv`` with a format-3 ``.mkv.json`` sidecar).
+        path: The demonstration (``X.mkv`` with a ``X.mkv.json`` sidecar of format 3, both
+            views side by side, or 4, the views in ``X.left.mkv`` and ``X.right.mkv``), or
+            its sidecar.
         calibration: Use this calibration instead of the sidecar's (e.g. the camera was
             recalibrated); it must be for the views' size.
 
-    Raises:
-        DemoError: the file or sidecar is missing or malformed, the sidecar is a 2-D one,
-            the calibration is missing, unreadable, altered or for another image size, or
-            the video disagrees with the sidecar.
-    """
-    from tissuerl.demos.video import Demonstration
+    Returns:
+        The sidecar, the calibration and an iterator of ``(left, right)`` views.
 
-    path = Path(path)
-    if not path.exists():
-        raise DemoError(path, "no such file")
-    demo = Demonstration(path)
-    meta = demo.metadata
-    if meta.stereo is None:
-        raise DemoError(
-            path,
-            "a single-view (2-D) demonstration: its sidecar has no 'stereo' object naming a "
-            "calibration; load it with load_demonstrations",
-        )
+    Raises:
+        DemoError: a file or the sidecar is missing or malformed, the sidecar is a 2-D one,
+            the calibration is missing, unreadable, altered or for another image size, or
+            a video disagrees with the sidecar (or, in two files, with the other view's).
+    """
+    from tissuerl.demos.stereo_video import StereoDemonstration
+
+    demo = StereoDemonstration(path)
+    path, meta = demo.path, demo.metadata
     s = meta.stereo
     if calibration is None:
         from tissuerl.demos.metadata import sidecar_path
@@ -89,8 +86,8 @@ def open_stereo(
             f"the calibration is for {w}x{h} images but the demonstration's views are "
             f"{s.view_width}x{s.view_height}: pass the calibration of the camera that recorded it",
         )
-    demo.check()  # size and frame rate against the sidecar, before anything else
-    return meta, calibration, demo.frames()
+    demo.check()  # sizes and frame rates against the sidecar, before anything else
+    return meta, calibration, demo.pairs()
 
 
 def _match_count(
@@ -112,26 +109,36 @@ def _match_count(
     return int(ok[r, c].sum())
 
 
+_SWAP_FIX = {
+    "side_by_side": "re-record it as left | right (join_views(left, right))",
+    "two_files": "exchange stereo.views.left and stereo.views.right in its sidecar, or "
+    "re-record it with each camera's images in its own view's file",
+}
+
+
 def check_view_order(
     path: Path,
-    frame: np.ndarray,
+    left: np.ndarray,
+    right: np.ndarray,
     calibration: StereoCalibration,
     config: StereoConfig,
-    view_width: int,
+    layout: str = "side_by_side",
 ) -> tuple[int, int]:
-    """Checks that a side-by-side frame is ``left | right`` as its calibration describes.
+    """Checks that a pair is ``(left, right)`` as its calibration describes.
+
+    Args:
+        layout: The demonstration's layout, for the message (how to fix it).
 
     Returns:
         Markers matched across the views as recorded and as swapped.
 
     Raises:
-        DemoError: more markers match with the halves swapped (the left half holds the
-            right camera's view: every match has negative disparity), or none match at all.
+        DemoError: more markers match with the views swapped (the left view holds the
+            right camera's: every match has negative disparity), or none match at all.
     """
     from tissuerl.vision.tracker import MarkerTracker
 
     detector = MarkerTracker(config.tracker)
-    left, right = split_views(frame, view_width)
     blobs_l, blobs_r = detector.detect(left), detector.detect(right)
     found = sum(min(len(blobs_l[n].centroids), len(blobs_r[n].centroids)) for n in blobs_l)
     as_is = swapped = 0
@@ -143,23 +150,23 @@ def check_view_order(
     if swapped > as_is:
         raise DemoError(
             path,
-            f"the views are swapped: with the frame's left half as the left camera, "
+            f"the views are swapped: with the recorded left view as the left camera, "
             f"{found - as_is} of {found} markers triangulate behind the cameras (negative "
-            f"disparity) or off their epipolar lines, and {swapped} match with the halves "
-            "exchanged; re-record it as left | right (join_views(left, right))",
+            f"disparity) or off their epipolar lines, and {swapped} match with the views "
+            f"exchanged; {_SWAP_FIX[layout]}",
         )
     if found and as_is == 0:
         raise DemoError(
             path,
-            f"none of the {found} markers seen in both halves of the first frame matches "
+            f"none of the {found} markers seen in both views of the first pair matches "
             "across the views under the calibration (epipolar lines, depth in front of both "
-            "cameras): a wrong calibration, or not a side-by-side stereo pair",
+            "cameras): a wrong calibration, or not a stereo pair",
         )
     return as_is, swapped
 
 
 def track_stereo_demonstration(
-    frames: Iterator[np.ndarray],
+    pairs: Iterator[tuple[np.ndarray, np.ndarray]],
     meta: DemoMetadata,
     calibration: StereoCalibration,
     *,
@@ -168,7 +175,7 @@ def track_stereo_demonstration(
     max_jump_mm: float = 5.0,
     progress: Any = None,
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Tracks every pair of a stereo demonstration.
+    """Tracks every ``(left, right)`` pair of a stereo demonstration.
 
     Returns:
         Per class the ``[F, N, 3]`` triangulations, mm (NaN where not triangulated), and per
@@ -187,16 +194,17 @@ def track_stereo_demonstration(
     pos: dict[str, list[np.ndarray]] = {n: [] for n in names}
     bad: dict[str, list[bool]] = {r: [] for r in REASONS}
     prev: dict[str, np.ndarray] = {}
-    for i, frame in enumerate(frames):
-        if frame.shape[:2] != (meta.height, meta.width):
-            raise DemoError(
-                path,
-                f"frame {i} is {frame.shape[1]}x{frame.shape[0]}, the sidecar says "
-                f"{meta.width}x{meta.height}",
-            )
+    for i, (left, right) in enumerate(pairs):
+        for view in (left, right):
+            if view.shape[:2] != (s.view_height, s.view_width):
+                raise DemoError(
+                    path,
+                    f"pair {i} has a {view.shape[1]}x{view.shape[0]} view, the sidecar says "
+                    f"{s.view_width}x{s.view_height}",
+                )
         if i == 0:
-            check_view_order(path, frame, calibration, config, s.view_width)
-        obs = tracker.update(*split_views(frame, s.view_width))
+            check_view_order(path, left, right, calibration, config, s.layout)
+        obs = tracker.update(left, right)
         untri, swap = False, False
         for n in names:
             m = obs.measured_mm[n]
@@ -306,8 +314,10 @@ def load_stereo_demonstrations(
     once, so a failing file leaves it as it was.
 
     Args:
-        paths: Stereo demonstrations (``.mkv``, both views side by side, with a format-3
-            ``.mkv.json`` sidecar naming the calibration).
+        paths: Stereo demonstrations, each ``X.mkv`` with a ``X.mkv.json`` sidecar naming
+            the calibration (or the sidecar itself): both views side by side in ``X.mkv``
+            (format 3), or one file per view, ``X.left.mkv`` and ``X.right.mkv`` (format 4),
+            taken as the sidecar says.
         buffer: A :class:`~tissuerl.data.MixedReplayBuffer` in the camera frame (its
             demonstration buffer is extended), a torchrl replay buffer, or None.
         calibration: Use this stereo calibration for every file instead of each sidecar's.
@@ -330,7 +340,8 @@ def load_stereo_demonstrations(
 
     Raises:
         DemoError: a file is missing, unreadable, truncated or damaged, a 2-D demonstration,
-            its calibration is missing, invalid or altered, its views are swapped, or it is
+            its calibration is missing, invalid or altered, its views are swapped, its two
+            view files differ in frame size or count, or its layout is unknown, or it is
             shorter than two control periods; the message names the file and the problem.
         ValueError: no file is given, or the buffer is not in the camera frame.
 
@@ -352,12 +363,12 @@ def load_stereo_demonstrations(
                leave=False)  # fmt: skip
     try:
         for path in paths:
-            meta, cal, frames = open_stereo(path, calibration)
+            meta, cal, pairs = open_stereo(path, calibration)
             k = _periods_checked(path, meta, control_period, (tissue_class, robot_class))
             bar.total = (bar.total or 0) + meta.num_frames
             bar.refresh()
             positions, bad = track_stereo_demonstration(
-                frames, meta, cal, path=path, min_separation_px=min_separation_px,
+                pairs, meta, cal, path=path, min_separation_px=min_separation_px,
                 max_jump_mm=max_jump_mm, progress=bar,
             )  # fmt: skip
             arrays, dropped = _transitions(positions, bad, k, tissue_class, robot_class)

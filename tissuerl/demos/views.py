@@ -1,9 +1,17 @@
-"""The stereo part of a demonstration: how both views share one video, and which calibration.
+"""The stereo part of a demonstration: how the views are stored, and which calibration.
 
-A stereo demonstration is one lossless video whose every frame holds the left and right
-views side by side (``left | right``, so ``2 W x H`` for ``W x H`` views) and a sidecar of
-format 3: the 2-D sidecar's fields (frame rate, control period, colour classes, per-frame
-checksums, ...) plus a ``"stereo"`` object, :class:`StereoInfo`: the layout, each view's size,
+A stereo demonstration is stored in one of two layouts (:data:`LAYOUTS`):
+
+- ``"side_by_side"``: one lossless video whose every frame holds the left and right views
+  side by side (``left | right``, so ``2 W x H`` for ``W x H`` views), sidecar format 3;
+- ``"two_files"``: one lossless ``W x H`` video per view (``X.left.mkv``, ``X.right.mkv``
+  for the demonstration ``X.mkv``, :func:`view_paths`), the same number of frames at the same
+  rate, frame ``i`` of each taken together; its sidecar ``X.mkv.json`` (format 4) names both
+  files with their sizes and per-frame checksums (:class:`ViewFile`).
+
+The sidecar holds the 2-D sidecar's fields (frame rate, control period, colour classes, ...;
+``width`` and ``height`` are the pair's, ``2 W x H``, in either layout) plus a ``"stereo"``
+object, :class:`StereoInfo`: the layout, each view's size, the view files (two-file layout),
 the stereo calibration (embedded as :meth:`~tissuerl.vision.StereoCalibration.to_dict`,
 and/or the path of a file saved by :meth:`~tissuerl.vision.StereoCalibration.save`) with a
 checksum of it, the frame and unit of positions (``"camera"``, mm), the task, the first
@@ -25,14 +33,73 @@ from tissuerl.vision.calibration import CalibrationError, StereoCalibration
 
 __all__ = [
     "LAYOUTS",
+    "VIEWS",
     "StereoInfo",
+    "ViewFile",
     "calibration_checksum",
     "join_views",
     "split_views",
+    "view_of",
+    "view_paths",
 ]
 
-#: How the views share a frame. Only ``"side_by_side"`` (left | right) for now.
-LAYOUTS = ("side_by_side",)
+#: How the views are stored: ``left | right`` in one video, or one video per view.
+LAYOUTS = ("side_by_side", "two_files")
+#: The views of a stereo pair, in order.
+VIEWS = ("left", "right")
+
+
+def view_paths(path: str | Path) -> dict[str, Path]:
+    """The view files of the two-file demonstration ``path``: ``X.mkv`` -> ``X.left.mkv``,
+    ``X.right.mkv`` (its sidecar stays ``X.mkv.json``)."""
+    path = Path(path)
+    return {v: path.with_name(f"{path.stem}.{v}{path.suffix}") for v in VIEWS}
+
+
+def view_of(path: str | Path) -> tuple[Path, str] | None:
+    """``(demonstration, view)`` if ``path`` is named as a view file (:func:`view_paths`)."""
+    path = Path(path)
+    stem, dot, view = path.stem.rpartition(".")
+    if not dot or view not in VIEWS:
+        return None
+    return path.with_name(stem + path.suffix), view
+
+
+def _beside(file: str, sidecar: str | Path | None) -> Path:
+    """A path named in a sidecar: relative to the sidecar's folder unless absolute."""
+    path = Path(file)
+    return path if path.is_absolute() or sidecar is None else Path(sidecar).parent / path
+
+
+@dataclasses.dataclass(frozen=True)
+class ViewFile:
+    """One view's video of a two-file stereo demonstration, as its sidecar names it.
+
+    Args:
+        file: The video, relative to the sidecar's folder unless absolute.
+        file_bytes: Its size, bytes.
+        frame_checksums: Per frame, :func:`~tissuerl.demos.frame_checksum` of the view's
+            decoded pixels (``W x H``).
+    """
+
+    file: str
+    file_bytes: int
+    frame_checksums: tuple[str, ...] = dataclasses.field(repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.file or self.file_bytes < 1:
+            raise ValueError("ViewFile needs a file name and file_bytes >= 1")
+        object.__setattr__(self, "frame_checksums", tuple(self.frame_checksums))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The sidecar's ``stereo.views.<view>`` object (as the top level's integrity fields)."""
+        from tissuerl.demos.schema import CHECKSUM_ALGORITHM  # the schema imports this module
+
+        return {
+            "file": self.file,
+            "file_bytes": self.file_bytes,
+            "checksums": {"algorithm": CHECKSUM_ALGORITHM, "frames": list(self.frame_checksums)},
+        }
 
 
 def calibration_checksum(calibration: StereoCalibration) -> str:
@@ -72,15 +139,19 @@ class StereoInfo:
     """The ``"stereo"`` object of a stereo demonstration's sidecar.
 
     Args:
-        view_width: Width of each view, pixels (the video is twice as wide).
-        view_height: Height of each view (and of the video), pixels.
+        view_width: Width of each view, pixels (a pair, and a side-by-side video, is twice as
+            wide).
+        view_height: Height of each view (and of the pair), pixels.
         calibration: The stereo calibration, embedded; None if only ``calibration_file``.
         calibration_file: Path of the calibration (saved by ``StereoCalibration.save``),
             relative to the sidecar's folder unless absolute; None if only embedded.
         calibration_checksum: :func:`calibration_checksum` of the calibration; loading
             verifies the embedded one and the file against it. Computed when omitted (an
             embedded calibration is needed then).
-        layout: How the views share a frame (:data:`LAYOUTS`).
+        layout: How the views are stored (:data:`LAYOUTS`).
+        views: For ``"two_files"``, each view's file (``{"left": ViewFile, "right": ...}``,
+            their checksums as many as the demonstration's frames); None for
+            ``"side_by_side"``.
         frame: Frame of the positions (``"camera"``: the left camera's OpenCV frame).
         unit: Unit of the positions (``"mm"``).
         task: Registered task the demonstration shows (``"tissue3d"``), or None.
@@ -89,8 +160,10 @@ class StereoInfo:
         targets_mm: The tissue points' targets ``[P, 3]``, mm, or None.
 
     Raises:
-        ValueError: a size is not positive, the layout, frame or unit is unknown, neither
-            calibration nor file is given, or the calibration's image size is not the views'.
+        ValueError: a size is not positive, the layout, frame or unit is unknown, the view
+            files do not fit the layout (two distinct files, as many frames each, for
+            ``"two_files"``; none otherwise), neither calibration nor file is given, or the
+            calibration's image size is not the views'.
     """
 
     view_width: int
@@ -99,6 +172,7 @@ class StereoInfo:
     calibration_file: str | None = None
     calibration_checksum: str | None = None
     layout: str = "side_by_side"
+    views: Mapping[str, ViewFile] | None = None
     frame: str = "camera"
     unit: str = "mm"
     task: str | None = None
@@ -115,6 +189,7 @@ class StereoInfo:
             raise ValueError(
                 f"unknown stereo layout {self.layout!r}; this tissuerl reads {LAYOUTS}"
             )
+        self._check_views()
         if (self.frame, self.unit) != ("camera", "mm"):
             raise ValueError(
                 f"stereo positions are in the 'camera' frame in 'mm', got {self.frame!r} in "
@@ -144,6 +219,31 @@ class StereoInfo:
         if self.targets_mm is not None:
             put(self, "targets_mm", _mm(self.targets_mm))
 
+    def _check_views(self) -> None:
+        if self.layout != "two_files":
+            if self.views is not None:
+                raise ValueError(f"a {self.layout!r} stereo demonstration has no view files")
+            return
+        views = dict(self.views or {})
+        if sorted(views) != sorted(VIEWS):
+            raise ValueError(f"a two-file stereo demonstration names a file per view {VIEWS}")
+        views = {v: views[v] for v in VIEWS}
+        left, right = views["left"], views["right"]
+        if left.file == right.file:
+            raise ValueError(f"both views name the same file {left.file!r}")
+        if len(left.frame_checksums) != len(right.frame_checksums):
+            raise ValueError(
+                f"the view files differ in length: left {len(left.frame_checksums)} frames, "
+                f"right {len(right.frame_checksums)}; a stereo pair's files match frame for frame"
+            )
+        object.__setattr__(self, "views", views)
+
+    def view_file(self, view: str, sidecar: str | Path | None = None) -> Path:
+        """The path of a view's file (two-file layout), against the sidecar's folder."""
+        if self.views is None:
+            raise ValueError(f"a {self.layout!r} stereo demonstration has no view files")
+        return _beside(self.views[view].file, sidecar)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, StereoInfo):
             return NotImplemented
@@ -164,9 +264,7 @@ class StereoInfo:
         """
         cal = self.calibration
         if self.calibration_file is not None:
-            path = Path(self.calibration_file)
-            if not path.is_absolute() and sidecar is not None:
-                path = Path(sidecar).parent / path
+            path = _beside(self.calibration_file, sidecar)
             from_file = StereoCalibration.load(path)
             if calibration_checksum(from_file) != self.calibration_checksum:
                 raise CalibrationError(
@@ -179,11 +277,16 @@ class StereoInfo:
         return cal
 
     def to_dict(self) -> dict[str, Any]:
-        """The sidecar's ``"stereo"`` object."""
+        """The sidecar's ``"stereo"`` object (``"views"`` only in the two-file layout, so a
+        side-by-side one is as format 3 always wrote it)."""
+        views = (
+            {} if self.views is None else {"views": {v: f.to_dict() for v, f in self.views.items()}}
+        )
         return {
             "layout": self.layout,
             "view_width": self.view_width,
             "view_height": self.view_height,
+            **views,
             "calibration": None if self.calibration is None else self.calibration.to_dict(),
             "calibration_file": self.calibration_file,
             "calibration_checksum": self.calibration_checksum,
@@ -199,6 +302,11 @@ class StereoInfo:
         lines = [f"stereo: {self.layout}, two {self.view_width}x{self.view_height} views"]
         if self.task:
             lines[0] += f", task {self.task}"
+        if self.views is not None:
+            lines.append(
+                "files: "
+                + ", ".join(f"{v} {f.file} ({f.file_bytes} bytes)" for v, f in self.views.items())
+            )
         where = []
         if self.calibration is not None:
             where.append("embedded")
