@@ -72,3 +72,22 @@ def record_synthetic(path, tissue_frames, robot_frames, *, fps=2.0, control_peri
         for tissue, robot in zip(tissue_frames, robot_frames, strict=True):
             rec.write(render_scene(tissue, robot))
     return path
+
+
+def edit_sidecar(path, edit):
+    """Rewrites a demonstration's sidecar after ``edit(parsed_json)``."""
+    import json
+
+    from tissuerl.demos import sidecar_path
+
+    side = sidecar_path(path)
+    d = json.loads(side.read_text())
+    edit(d)
+    side.write_text(json.dumps(d))
+
+
+def load_stereo(path, **kw):
+    """``load_stereo_demonstrations`` without a progress bar or summary."""
+    from tissuerl.demos import load_stereo_demonstrations
+
+    return load_stereo_demonstrations(path, progress=False, verbose=False, **kw)

@@ -24,7 +24,6 @@ from tissuerl.demos import (
     frame_checksum,
     join_views,
     load_demonstrations,
-    load_stereo_demonstrations,
     record_stereo_demos,
     sidecar_path,
     split_views,
@@ -32,7 +31,7 @@ from tissuerl.demos import (
 from tissuerl.demos.metadata import STEREO_FORMAT_VERSION, check_sidecar
 from tissuerl.demos.stereo import CALIBRATION_FILE
 
-from .conftest import record_synthetic
+from .conftest import edit_sidecar, load_stereo, record_synthetic
 
 ACTIONS = 20
 
@@ -53,17 +52,6 @@ def copy(recording, tmp_path):
         shutil.copy(a, b)
     shutil.copy(src.parent / CALIBRATION_FILE, tmp_path / CALIBRATION_FILE)
     return dst
-
-
-def _edit_sidecar(path, edit):
-    side = sidecar_path(path)
-    d = json.loads(side.read_text())
-    edit(d)
-    side.write_text(json.dumps(d))
-
-
-def _load(path, **kw):
-    return load_stereo_demonstrations(path, progress=False, verbose=False, **kw)
 
 
 def test_a_recording_decodes_bit_exactly_and_its_sidecar_validates(recording):
@@ -109,7 +97,7 @@ def test_loaded_transitions_match_the_simulator(recording):
     from tissuerl.frames import CAMERA
 
     buffers = MixedReplayBuffer(seed=0, frame=CAMERA)
-    summary = _load(recording.demonstration.path, buffer=buffers)
+    summary = load_stereo(recording.demonstration.path, buffer=buffers)
     assert summary.kept == ACTIONS and summary.num_dropped == 0
     assert len(buffers.demos) == ACTIONS and len(buffers.explore) == 0
     td, truth = summary.transitions, recording.truth
@@ -128,7 +116,7 @@ def test_an_image_frame_buffer_is_refused(recording):
 
     buffers = MixedReplayBuffer(seed=0)
     with pytest.raises(ValueError, match="frame=CAMERA"):
-        _load(recording.demonstration.path, buffer=buffers)
+        load_stereo(recording.demonstration.path, buffer=buffers)
     assert len(buffers) == 0
 
 
@@ -136,27 +124,27 @@ def test_an_altered_embedded_calibration_fails_its_checksum(copy):
     def edit(d):
         d["stereo"]["calibration"]["T"][0] = -8.5  # a plausible, wrong baseline
 
-    _edit_sidecar(copy, edit)
+    edit_sidecar(copy, edit)
     with pytest.raises(DemoError, match=r"stereo.calibration.*calibration_checksum"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def test_a_calibration_that_is_no_camera_is_named(copy):
     def edit(d):
         d["stereo"]["calibration"]["R"] = [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]
 
-    _edit_sidecar(copy, edit)
+    edit_sidecar(copy, edit)
     with pytest.raises(DemoError, match=r"'stereo.calibration'.*R must be a rotation"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def test_a_sidecar_without_any_calibration_is_refused(copy):
     def edit(d):
         d["stereo"]["calibration"] = d["stereo"]["calibration_file"] = None
 
-    _edit_sidecar(copy, edit)
+    edit_sidecar(copy, edit)
     with pytest.raises(DemoError, match="names no calibration"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def test_a_replaced_or_missing_calibration_file_is_refused(copy, recording):
@@ -164,33 +152,33 @@ def test_a_replaced_or_missing_calibration_file_is_refused(copy, recording):
     other = dataclasses.replace(cal, T=np.array([-9.0, 0.0, 0.0]))
     other.save(copy.parent / CALIBRATION_FILE)
     with pytest.raises(DemoError, match="not the one this demonstration was recorded with"):
-        _load(copy)
+        load_stereo(copy)
     (copy.parent / CALIBRATION_FILE).unlink()
     with pytest.raises(DemoError, match="no calibration file"):
-        _load(copy)
+        load_stereo(copy)
     # The caller may name the calibration explicitly (e.g. after recalibrating).
-    assert _load(copy, calibration=cal).kept == ACTIONS
+    assert load_stereo(copy, calibration=cal).kept == ACTIONS
 
 
 def test_a_calibration_for_another_image_size_is_refused(copy, recording):
     cal = recording.demonstration.metadata.stereo.calibration
     small = dataclasses.replace(cal, image_size=(320, 240))
     with pytest.raises(DemoError, match="calibration is for 320x240 images.*644x482"):
-        _load(copy, calibration=small)
+        load_stereo(copy, calibration=small)
 
     def edit(d):
         d["stereo"]["view_width"] = 600
 
-    _edit_sidecar(copy, edit)
+    edit_sidecar(copy, edit)
     with pytest.raises(DemoError, match=r"'stereo.view_width'.*1200x482 frame.*1288x482"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def test_a_truncated_file_is_refused(copy):
     data = copy.read_bytes()
     copy.write_bytes(data[: len(data) * 2 // 3])
     with pytest.raises(DemoError, match="truncated"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def _rewrite(src, dst, transform, num_frames=None):
@@ -217,9 +205,9 @@ def test_swapped_views_are_detected(recording, tmp_path):
     src = recording.demonstration.path
     path = _rewrite(src, tmp_path / "swapped.mkv", swap, num_frames=5)
     with pytest.raises(DemoError, match="views are swapped.*negative disparity"):
-        _load(path)
+        load_stereo(path)
     # The same frames as recorded load (the check does not refuse a good file).
-    assert _load(_rewrite(src, tmp_path / "good.mkv", lambda f, w: f, num_frames=5)).kept == 4
+    assert load_stereo(_rewrite(src, tmp_path / "good.mkv", lambda f, w: f, num_frames=5)).kept == 4
 
 
 def test_a_two_dimensional_sidecar_is_refused_by_the_stereo_loader_and_vice_versa(
@@ -229,7 +217,7 @@ def test_a_two_dimensional_sidecar_is_refused_by_the_stereo_loader_and_vice_vers
     robot = [np.array([[150.0, 250], [350, 250]])] * 3
     flat = record_synthetic(tmp_path / "flat.mkv", tissue, robot)
     with pytest.raises(DemoError, match="single-view.*load_demonstrations"):
-        _load(flat)
+        load_stereo(flat)
     with pytest.raises(DemoError, match="stereo demonstration.*load_stereo_demonstrations"):
         load_demonstrations(recording.demonstration.path, progress=False, verbose=False)
 
@@ -297,7 +285,7 @@ def test_a_marker_hidden_in_one_view_drops_the_transitions_over_it(recording, tm
 
     cover.index = 0
     path = _rewrite(recording.demonstration.path, tmp_path / "hidden.mkv", cover)
-    summary = _load(path)
+    summary = load_stereo(path)
     assert summary.dropped == {"untriangulated": 2} and summary.kept == ACTIONS - 2
     truth = recording.truth[[i for i in range(ACTIONS) if i not in (hidden - 1, hidden)]]
     err = (summary.transitions["tissue_mm"] - truth["tissue_mm"]).norm(dim=-1)

@@ -23,7 +23,6 @@ from tissuerl.demos import (
     frame_checksum,
     join_views,
     load_demonstrations,
-    load_stereo_demonstrations,
     record_stereo_demos,
     sidecar_path,
 )
@@ -31,6 +30,8 @@ from tissuerl.demos.metadata import SidecarFieldError, check_sidecar
 from tissuerl.demos.schema import TWO_FILES_FORMAT_VERSION
 from tissuerl.demos.stereo import CALIBRATION_FILE
 from tissuerl.demos.views import view_paths
+
+from .conftest import edit_sidecar, load_stereo
 
 ACTIONS = 10
 
@@ -53,18 +54,8 @@ def copy(recording, tmp_path):
     return tmp_path / src.path.name
 
 
-def _load(path, **kw):
-    return load_stereo_demonstrations(path, progress=False, verbose=False, **kw)
-
-
 def _sidecar(path):
     return json.loads(sidecar_path(path).read_text())
-
-
-def _edit_sidecar(path, edit):
-    d = _sidecar(path)
-    edit(d)
-    sidecar_path(path).write_text(json.dumps(d))
 
 
 def _decode(path):
@@ -107,7 +98,7 @@ def test_each_view_is_a_lossless_file_and_the_sidecar_names_both(recording):
 
 def test_both_layouts_load_the_same_transitions(recording, tmp_path):
     demo = recording.demonstration
-    summary = _load(demo.path)
+    summary = load_stereo(demo.path)
     assert summary.kept == ACTIONS and summary.num_dropped == 0
     td, truth = summary.transitions, recording.truth
     for key in ("tissue_mm", "robot_mm", ("next", "tissue_mm"), ("next", "robot_mm")):
@@ -129,16 +120,16 @@ def test_both_layouts_load_the_same_transitions(recording, tmp_path):
     assert joined.files == [tmp_path / "joined.mkv"]
     assert joined.metadata.stereo.layout == "side_by_side"
     assert joined.metadata.frame_checksums == tuple(sums)
-    other = _load(joined.path).transitions
+    other = load_stereo(joined.path).transitions
     for key in td.keys(include_nested=True, leaves_only=True):
         assert np.array_equal(other[key].numpy(), td[key].numpy()), key
-    assert _load(sidecar_path(demo.path)).kept == ACTIONS  # the sidecar names it too
+    assert load_stereo(sidecar_path(demo.path)).kept == ACTIONS  # the sidecar names it too
 
 
 def test_a_missing_view_file_is_refused(copy):
     (copy.parent / "stereo_000.right.mkv").unlink()
     with pytest.raises(DemoError, match=r"the right view's file .*stereo_000.right.mkv.* missing"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def _rewrite_view(copy, view, frames):
@@ -156,10 +147,10 @@ def test_view_files_of_other_frame_counts_or_sizes_are_refused(copy):
     pairs = list(StereoDemonstration(copy).pairs())
     _rewrite_view(copy, "right", [r for _, r in pairs[:5]])
     with pytest.raises(DemoError, match=r"do not match frame for frame: .*11 frames of 644x482.*5"):
-        _load(copy)
+        load_stereo(copy)
     _rewrite_view(copy, "right", [cv2.resize(r, (320, 240)) for _, r in pairs])
     with pytest.raises(DemoError, match=r"do not match frame for frame: .*11 of 320x240"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def _exchange(a, b):
@@ -171,15 +162,15 @@ def test_swapped_views_are_refused(copy):
     left, right = view_paths(copy).values()
     _exchange(left, right)
     with pytest.raises(DemoError, match="view files are exchanged.*rename them back"):
-        _load(copy)
+        load_stereo(copy)
     _exchange(left, right)
     # Named the other way round in the sidecar, both files verify: the calibration's
     # swap check finds the right camera's images in the left view.
-    _edit_sidecar(copy, lambda d: d["stereo"]["views"].update(
+    edit_sidecar(copy, lambda d: d["stereo"]["views"].update(
         left=d["stereo"]["views"]["right"], right=d["stereo"]["views"]["left"]
     ))  # fmt: skip
     with pytest.raises(DemoError, match=r"views are swapped.*negative disparity.*stereo\.views"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def test_a_damaged_view_file_fails_its_checksum(copy):
@@ -188,12 +179,12 @@ def test_a_damaged_view_file_fails_its_checksum(copy):
     data[len(data) // 2] ^= 0xFF
     right.write_bytes(bytes(data))
     with pytest.raises(DemoError, match=r"stereo_000.right.mkv: damaged video or sidecar: frame"):
-        _load(copy)
+        load_stereo(copy)
 
 
 def test_a_view_file_passed_alone_names_its_demonstration(copy):
     with pytest.raises(DemoError, match="the left view of the two-file stereo demonstration"):
-        _load(view_paths(copy)["left"])
+        load_stereo(view_paths(copy)["left"])
     with pytest.raises(DemoError, match="stereo demonstration.*load_stereo_demonstrations"):
         load_demonstrations(copy, progress=False, verbose=False)
 
