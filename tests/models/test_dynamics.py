@@ -72,6 +72,39 @@ def test_normalisation_is_saved_with_state_dict():
     assert bool(clone.input_norm.fitted)
 
 
+def test_min_input_scale_floors_the_fitted_scales_of_positions_and_actions():
+    """``min_input_scale=(positions, action)``: a feature narrower in the data than its floor
+    gets the floor, a wider one keeps its spread; the locations are the data's either way."""
+    from tissuerl.frames import CAMERA
+
+    model = TissueDynamics(4, 2, seed=0, frame=CAMERA, min_input_scale=(3.0, 1.0))
+    feats = torch.randn(400, 24) * 0.2 + 5.0  # 12 tissue, 6 robot, 6 action coordinates
+    feats[:, 0] = torch.randn(400) * 8.0 + 5.0  # a tissue coordinate spread wider than 3 mm
+    model.fit_normalization(feats, torch.randn(400, 12))
+    scale = model.input_norm.scale
+    assert scale[0] == pytest.approx(8.0, rel=0.15)
+    assert torch.all(scale[1:18] == 3.0) and torch.all(scale[18:] == 1.0)
+    torch.testing.assert_close(model.input_norm.loc, feats.mean(0))
+    plain = TissueDynamics(4, 2, seed=0, frame=CAMERA)
+    plain.fit_normalization(feats, torch.randn(400, 12))
+    assert plain.input_norm.scale[1] == pytest.approx(0.2, rel=0.2)
+    with pytest.raises(ValueError, match="min_input_scale"):
+        TissueDynamics(seed=0, min_input_scale=(-1.0, 0.0))
+
+
+def test_the_camera_frame_models_floor_their_input_scales_and_the_image_frame_does_not():
+    """The builders give the camera frame's model (and every ensemble member) the floors of
+    ``DEFAULT_MIN_INPUT_SCALE``; the paper's image-frame model fits its scales alone."""
+    from tissuerl.frames import CAMERA
+    from tissuerl.training.builders import DEFAULT_MIN_INPUT_SCALE, make_learner_parts
+
+    model, _ = make_learner_parts(4, 2, seed=0, frame=CAMERA)
+    assert model.min_input_scale == DEFAULT_MIN_INPUT_SCALE["camera"] == (3.0, 1.0)
+    ensemble, _ = make_learner_parts(4, 2, seed=0, frame=CAMERA, members=2)
+    assert all(m.min_input_scale == (3.0, 1.0) for m in ensemble.members)
+    assert make_learner_parts(4, 2, seed=0)[0].min_input_scale is None
+
+
 def test_trainer_learns_and_generalises():
     data = _transitions(3000, 2)
     rb = TensorDictReplayBuffer(

@@ -65,6 +65,10 @@ class TissueDynamics(TensorDictModuleBase):
         out_key: where the predicted next tissue positions go (default: ``("next",
             frame.tissue_key)``).
         frame: the frame of the positions (default: image pixels).
+        min_input_scale: ``(positions, action)`` floors on the fitted input scales, in the
+            frame's unit (``None``: the data's spread alone). A scale fitted on a narrow
+            spread (demonstrations that hardly move the wrists in depth) puts later states
+            many standard deviations out, where the network extrapolates wildly.
 
     Examples:
         >>> import torch
@@ -92,6 +96,7 @@ class TissueDynamics(TensorDictModuleBase):
         device: torch.device | str | None = None,
         out_key: str | tuple[str, ...] | None = None,
         frame: Frame = IMAGE,
+        min_input_scale: tuple[float, float] | None = None,
     ) -> None:
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -116,6 +121,12 @@ class TissueDynamics(TensorDictModuleBase):
         )
         self.input_norm = Normalizer(self.in_features)
         self.output_norm = Normalizer(self.out_features)
+        self.min_input_scale = None
+        if min_input_scale is not None:
+            positions, action = (float(x) for x in min_input_scale)
+            if positions < 0 or action < 0:
+                raise ValueError(f"min_input_scale must be >= 0, got {min_input_scale}")
+            self.min_input_scale = (positions, action)
         self.reset_parameters(init_std=init_std, seed=seed)
         self.to(device)
 
@@ -179,8 +190,15 @@ class TissueDynamics(TensorDictModuleBase):
 
     @torch.no_grad()
     def fit_normalization(self, features: torch.Tensor, velocity: torch.Tensor) -> None:
-        """Fits the input/output normalisers on raw features ``[N, 2P+4A]`` and velocities."""
-        self.input_norm.fit(features)
+        """Fits the input/output normalisers on raw features ``[N, 2P+4A]`` and velocities
+        (the input scales no smaller than ``min_input_scale``)."""
+        floor = None
+        if self.min_input_scale is not None:
+            positions, action = self.min_input_scale
+            num_positions = self.frame.dim * (self.num_points + self.num_arms)
+            floor = torch.full((self.in_features,), action)
+            floor[:num_positions] = positions
+        self.input_norm.fit(features, floor)
         self.output_norm.fit(velocity.reshape(velocity.shape[0], -1))
 
     @torch.no_grad()

@@ -38,6 +38,8 @@ class TissueDynamicsEnsemble(TensorDictModuleBase):
         out_key: where the mean next tissue positions go (default ``("next",
             frame.tissue_key)``).
         frame: the frame of the positions (default: image pixels).
+        min_input_scale: every member's floors on its input scales
+            (:class:`~tissuerl.models.TissueDynamics`).
 
     Examples:
         >>> import torch
@@ -61,6 +63,7 @@ class TissueDynamicsEnsemble(TensorDictModuleBase):
         device: torch.device | str | None = None,
         out_key: str | tuple[str, ...] | None = None,
         frame: Frame = IMAGE,
+        min_input_scale: tuple[float, float] | None = None,
     ) -> None:
         super().__init__()
         if num_models < 2:
@@ -74,6 +77,7 @@ class TissueDynamicsEnsemble(TensorDictModuleBase):
                 seed=None if seed is None else seed + k,
                 device=device,
                 frame=frame,
+                min_input_scale=min_input_scale,
             )
             for k in range(num_models)
         )

@@ -28,13 +28,22 @@ class Normalizer(nn.Module):
         self.register_buffer("fitted", torch.tensor(False))
 
     @torch.no_grad()
-    def fit(self, data: torch.Tensor) -> Normalizer:
-        """Sets ``loc``/``scale`` to the mean/std of ``data`` ``[..., size]``; returns self."""
+    def fit(self, data: torch.Tensor, floor: torch.Tensor | float | None = None) -> Normalizer:
+        """Sets ``loc``/``scale`` to the mean/std of ``data`` ``[..., size]``; returns self.
+
+        Args:
+            data: samples ``[..., size]``.
+            floor: smallest scale per feature (``[size]`` or one number), for features whose
+                spread in ``data`` is narrower than what the model will be asked about later
+                (three demonstrations that hardly lift the wrists, before targets that do).
+        """
         flat = data.reshape(-1, data.shape[-1]).to(self.loc)
         if flat.shape[0] < 2:
             raise ValueError("Normalizer.fit needs at least 2 samples")
         self.loc.copy_(flat.mean(0))
         std = flat.std(0)
+        if floor is not None:
+            std = torch.maximum(std, torch.as_tensor(floor).to(std))
         self.scale.copy_(torch.where(std < self.min_scale, torch.ones_like(std), std))
         self.fitted.fill_(True)
         return self

@@ -39,6 +39,15 @@ DEFAULT_MEMBERS = 5
 #: 6 of 10 with 2 x 64 and 15 of 20 with 3 x 32 (seeds 5000-5019, 150 actions, N = 3,000).
 DEFAULT_HIDDEN = {"image": (12, 12), "camera": (32, 32, 32)}
 
+#: Floors on the model's input scales per frame, ``(positions, action)`` in the frame's unit
+#: (:class:`~tissuerl.models.TissueDynamics`'s ``min_input_scale``); the image frame's scales
+#: are the data's alone, as before. The 3-D task's three demonstrations move the wrists by a
+#: spread of 0.2 mm in depth and 2-3 mm across, with actions of 0.1-0.25 mm, while its targets
+#: lift the wrists up to 12 mm and place them in 20 mm boxes, and planners move 1.5 mm: a scale
+#: fitted on the demonstrations put those states tens of spreads out. With 3 mm and 1 mm, LfD
+#: with Gaussian CEM reached 18 of 20 tuning targets, against 15 without (seeds 5000-5019).
+DEFAULT_MIN_INPUT_SCALE = {"camera": (3.0, 1.0)}
+
 
 def make_planner(
     name: str,
@@ -131,9 +140,15 @@ def make_learner_parts(
 ) -> tuple[TissueDynamics | TissueDynamicsEnsemble, MixedReplayBuffer]:
     """The paper's world model (2 x 12 ReLU; an ensemble of ``members`` of them when > 1) and
     empty demonstration/exploration buffers, in the task's ``frame`` (``env.frame``);
-    ``hidden_sizes`` default to the frame's (:data:`DEFAULT_HIDDEN`)."""
+    ``hidden_sizes`` default to the frame's (:data:`DEFAULT_HIDDEN`), and so do the floors on
+    its input scales (:data:`DEFAULT_MIN_INPUT_SCALE`)."""
     hidden = DEFAULT_HIDDEN.get(frame.name, (12, 12)) if hidden_sizes is None else hidden_sizes
-    kwargs = dict(seed=seed, frame=frame, hidden_sizes=hidden)
+    kwargs = dict(
+        seed=seed,
+        frame=frame,
+        hidden_sizes=hidden,
+        min_input_scale=DEFAULT_MIN_INPUT_SCALE.get(frame.name),
+    )
     if members > 1:
         model = TissueDynamicsEnsemble(members, num_points, num_arms, **kwargs)
     else:
