@@ -137,7 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="lfd (Algorithm 2), rl (Algorithm 1) or sac (model-free: a SAC policy acts)",
     )
     p.add_argument(
-        "--planner", choices=list_planners(), default="random", help="MPC planner (not sac)"
+        "--planner",
+        choices=list_planners(),
+        help="MPC planner (not sac; default: the task's, random shooting or on the 3-D tasks "
+        "gaussian-cem)",
     )
     p.add_argument("--demos", type=Path, help="demonstration video(s) or folder (lfd)")
     p.add_argument("--num-demos", type=int, default=3, help="scripted demos made without --demos")
@@ -373,6 +376,10 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     if args.occlusion < 0:
         parser.error(f"--occlusion {args.occlusion}: needs a weight > 0 (or 0: off)")
+    if args.planner is None:
+        from tissuerl.envs import task_entry
+
+        args.planner = task_entry(args.task).planner
     if args.dry_run:
         if args.backend != "ros":
             raise SystemExit("--dry-run checks a robot: use it with --backend ros")

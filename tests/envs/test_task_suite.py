@@ -70,6 +70,17 @@ def test_every_planner_drives_every_task(name: str) -> None:
     env.close()
 
 
+def test_every_task_names_a_registered_planner() -> None:
+    """``TaskEntry.planner`` (``mbrl_raven.py --planner``'s default on the task): the paper's
+    random shooting on the planar tasks, Gaussian CEM on the 3-D ones, each registered."""
+    from tissuerl.planners import list_planners
+
+    for name in BUILTIN:
+        expected = "gaussian-cem" if name.startswith("tissue3d") else "random"
+        assert task_entry(name).planner == expected, name
+        assert task_entry(name).planner in list_planners()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", BUILTIN)
 def test_no_task_inverts_or_explodes_over_1000_random_actions(name: str) -> None:

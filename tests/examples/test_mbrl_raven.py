@@ -190,6 +190,7 @@ def test_the_3d_task_runs_end_to_end_in_millimetres(mode, tmp_path):
          "--budget", "30", "--max-actions", "2", "--out", str(out)]
     )  # fmt: skip
     assert summary["success_mm2"] == 4.0 and "final_error_px2" not in summary
+    assert summary["planner"] == "gaussian-cem"  # the 3-D task's planner by default
     assert summary["success"] == (summary["final_error_mm2"] < 4.0)
     assert len(summary["target_mm"]) == 4 and len(summary["target_mm"][0]) == 3
     if mode == "lfd":

@@ -142,7 +142,26 @@ def test_pets_planners_propagate_every_member_with_the_settings_risk(name, cls, 
         make_planner(name, TissueDynamics(seed=0), workspace_px=WS)
 
 
-@pytest.mark.parametrize("name", ["random", "cem"])
+def test_gaussian_cem_moves_up_to_the_schedules_largest_step_within_the_bound():
+    """``gaussian-cem``: continuous moves, a fifth of the budget per iteration, each coordinate
+    up to the schedule's largest step and never past the env's bound, in the settings' frame."""
+    from tissuerl.frames import CAMERA
+    from tissuerl.planners import GaussianCEM, StepSchedule
+
+    schedule = StepSchedule(thresholds_px2=(12.0, 6.0), steps_px=(1.5, 0.6, 0.3))
+    model = TissueDynamics(seed=0, frame=CAMERA)
+    ws = torch.tensor([[[-10.0, -10.0, 100.0], [10.0, 10.0, 120.0]]] * 2)
+    planner = make_planner(
+        "gaussian-cem", model, workspace_px=ws, num_candidates=3000, step_px=schedule,
+        max_step_px=2.0, frame=CAMERA, seed=3,
+    )  # fmt: skip
+    assert isinstance(planner, GaussianCEM) and planner.num_candidates == 600
+    assert planner.max_step_px == 1.5 and planner.frame is CAMERA and planner.seed == 3
+    capped = make_planner("gaussian-cem", model, workspace_px=ws, step_px=5.0, max_step_px=2.0)
+    assert capped.max_step_px == 2.0
+
+
+@pytest.mark.parametrize("name", ["random", "cem", "gaussian-cem"])
 def test_a_risk_for_a_planner_without_one_is_refused(name):
     """A risk the planner would ignore is an error naming the planners that have one."""
     with pytest.raises(ValueError, match=r"no risk term .* pets, pets-cem"):

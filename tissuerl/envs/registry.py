@@ -43,6 +43,9 @@ class TaskEntry:
             under the caller's overrides.
         demo_task: the task whose configuration records the default (scripted)
             demonstrations, when not this one (e.g. the same tissue seen by another camera).
+        planner: the registered planner that suits the task best, the default of
+            ``examples/mbrl_raven.py --planner`` on it (the paper's random shooting, or e.g.
+            ``"gaussian-cem"`` on the 3-D tasks).
     """
 
     name: str
@@ -51,6 +54,7 @@ class TaskEntry:
     description: str = ""
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     demo_task: str | None = None
+    planner: str = "random"
 
     def demo_config(self) -> Any:
         """The configuration the default demonstrations of this task are recorded with."""
@@ -78,6 +82,7 @@ def register_task(
     description: str = "",
     env_kwargs: Mapping[str, Any] | None = None,
     demo_task: str | None = None,
+    planner: str = "random",
     overwrite: bool = False,
 ) -> TaskEntry:
     """Register a task under ``name``.
@@ -90,6 +95,8 @@ def register_task(
         env_kwargs: defaults for the env's options (``make``'s overrides win).
         demo_task: the registered task whose configuration records this task's default
             demonstrations (default: this task's own).
+        planner: the registered planner that suits the task best (a name; the planners'
+            registry is not imported here).
         overwrite: replace a task of the same name instead of raising.
 
     Raises:
@@ -101,7 +108,7 @@ def register_task(
         from tissuerl.envs.tissue_env import TissueEnv
 
         env = TissueEnv
-    entry = TaskEntry(name, env, config, description, dict(env_kwargs or {}), demo_task)
+    entry = TaskEntry(name, env, config, description, dict(env_kwargs or {}), demo_task, planner)
     return _TASKS.add(name, entry, overwrite=overwrite)
 
 

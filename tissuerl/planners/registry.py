@@ -20,7 +20,7 @@ import torch
 
 from tissuerl.frames import IMAGE, Frame
 from tissuerl.planners.base import Planner
-from tissuerl.planners.cem import CEM
+from tissuerl.planners.cem import CEM, GaussianCEM
 from tissuerl.planners.jacobian import JacobianServo
 from tissuerl.planners.random_shooting import RandomShooting
 from tissuerl.planners.rollout import StateCost
@@ -215,12 +215,32 @@ def _cem(model, workspace_px, s: PlannerSettings, propagation: str = "mean") -> 
     )
 
 
-def _jacobian(model, workspace_px, s: PlannerSettings) -> Planner:
-    # The model-free baseline: its step limit is the schedule's largest step.
+def _largest_step(s: PlannerSettings) -> float:
+    """The schedule's largest step, within the env's action bound."""
     schedule = s.step_px if s.step_px is not None else StepSchedule()
     biggest = max(schedule.steps_px) if isinstance(schedule, StepSchedule) else schedule
+    return min(float(biggest), s.max_step_px)
+
+
+def _gaussian_cem(model, workspace_px, s: PlannerSettings) -> Planner:
+    # Continuous moves in any direction, each coordinate up to the schedule's largest step;
+    # a fifth of the random-shooting budget per iteration, as for the discrete CEM.
+    return GaussianCEM(
+        model,
+        num_candidates=max(s.num_candidates // 5, 50),
+        horizon=s.horizon,
+        max_step_px=_largest_step(s),
+        workspace_px=workspace_px,
+        seed=s.seed,
+        state_cost=s.state_cost,
+        frame=s.frame,
+    )
+
+
+def _jacobian(model, workspace_px, s: PlannerSettings) -> Planner:
+    # The model-free baseline: its step limit is the schedule's largest step.
     return JacobianServo(
-        max_step_px=min(float(biggest), s.max_step_px),
+        max_step_px=_largest_step(s),
         workspace_px=workspace_px,
         frame=s.frame or IMAGE,
     )
@@ -228,6 +248,11 @@ def _jacobian(model, workspace_px, s: PlannerSettings) -> Planner:
 
 register_planner("random", _random, description="the paper's random shooting with best prefix")
 register_planner("cem", _cem, description="cross-entropy method over the discrete moves")
+register_planner(
+    "gaussian-cem",
+    _gaussian_cem,
+    description="cross-entropy method over continuous moves (the 3-D task's best)",
+)
 register_planner(
     "jacobian", _jacobian, uses_model=False, description="model-free image-Jacobian servo"
 )
