@@ -2,13 +2,10 @@
 
 Three demonstrations by the model-free servo (seeds 6000-6002), recorded as stereo videos
 (both views in one lossless file, the sidecar naming the calibration) and tracked back into
-millimetres; the camera frame's model (3 x 32) pretrained on them for LfD's 3,000 steps, then
-MPC learning online on ten targets no tuning used (seeds 420-429).
-
-Issue 16's bar is 8 of 10 within 150 actions. On tuning seeds the method reaches about 75 %
-(15 of 20), its final errors clustering at the 4 mm² threshold, so this check asserts what it
-reliably reaches on its own seeds (see the assertion); ``docs/tasks.md`` reports the bar as
-not yet met.
+millimetres; the camera frame's model (3 x 32, its input scales floored at 3 mm and 1 mm)
+pretrained on them for LfD's 3,000 steps, then Gaussian CEM (continuous moves up to the
+schedule's 1.5 mm) learning online on ten targets no tuning used (seeds 420-429). Issue 16's
+bar: 8 of 10 within 150 actions.
 """
 
 from __future__ import annotations
@@ -20,16 +17,16 @@ import torch
 
 import tissuerl
 from tissuerl.demos import load_stereo_demonstrations, record_stereo_demos
-from tissuerl.planners import RandomShooting
+from tissuerl.planners import GaussianCEM
 from tissuerl.training import Learner, LfDConfig, control
 from tissuerl.training.builders import make_learner_parts
 
 pytestmark = pytest.mark.slow
 
-#: Targets of ten that must be reached: measured 7 (best errors 2.7-3.9 mm² on those), with room
-#: for two of the four that end at 3.85-3.94 mm² to flip on another CPU's floating point. The
-#: same MPC over an untrained model reaches 1 of these 10: the check fails without the demos.
-REACHED = 5
+#: Targets of ten that must be reached: the bar. Measured 10 (best errors 1.9-3.65 mm² against
+#: the 4 mm² threshold). The same MPC over an untrained model reaches 1 of these 10: the
+#: check fails without the demonstrations.
+REACHED = 8
 
 
 def test_lfd_from_three_stereo_videos_reaches_eight_of_ten_3d_targets(tmp_path):
@@ -45,11 +42,11 @@ def test_lfd_from_three_stereo_videos_reaches_eight_of_ten_3d_targets(tmp_path):
     reached, finals = 0, []
     for k in range(10):
         episode = copy.deepcopy(learner)  # every target starts from the pretrained model
-        planner = RandomShooting(
+        planner = GaussianCEM(
             episode.model,
-            num_candidates=3000,
+            num_candidates=1000,
             horizon=5,
-            step_px=env.task_spec.step_schedule,
+            max_step_px=max(env.task_spec.step_schedule.steps_px),
             workspace_px=env.workspace_px,
             seed=k,
         )
