@@ -104,3 +104,46 @@ def test_sim_world_simulates_the_named_task(task: str) -> None:
     finally:
         world.close()
         paper.close()
+
+
+def test_sim_world_3d_lifts_with_arm_z_and_is_tracked_in_both_views() -> None:
+    """``--world sim --task tissue3d``: arm x, y and z move the grippers (z up lifts them
+    towards the camera, -z in its frame); both MuJoCo views track back to the exact mm."""
+    envs = pytest.importorskip("tissuerl.envs")
+    vision = pytest.importorskip("tissuerl.vision")
+    from tissuerl.envs.stereo_env import task_stereo_calibration, task_stereo_config
+    from tissuerl.hardware.fake import SimWorld3D, StereoWorld
+
+    with pytest.raises(ValueError, match="rendered by MuJoCo"):
+        make_world("sim", "raster", task="tissue3d")
+    world = make_world("sim", task="tissue3d")
+    try:
+        assert isinstance(world, SimWorld3D) and isinstance(world, StereoWorld)
+        assert world.task.config == envs.task_entry("tissue3d").config
+        start = world.markers()
+        assert start.shape == (6, 3)
+        move_um = np.array([[1000.0, -2000.0, 3000.0], [2000.0, 1000.0, 0.0]])
+        pos = world.home_um + move_um
+        # arm 0's base frame is the world's, arm 1's turned half a turn about z; camera
+        # frame: x right, y down (world -y), z forward (world -z)
+        np.testing.assert_allclose(
+            world.wrist_mm(pos) - world.rest_wrist_mm, [[1, 2, -3], [-2, 1, 0]], atol=1e-9
+        )
+        config = world.task.config
+        tracker = vision.StereoTracker(task_stereo_calibration(config), task_stereo_config(config))
+        tracker.reset(expected_mm={"robot": start[:2], "tissue": start[2:]})
+        for _ in range(10):
+            world.advance(pos, 0.1)
+            seen = tracker.update(*world.render_pair(pos))
+        now = world.markers()
+        np.testing.assert_allclose(now[:2], world.wrist_mm(pos), atol=0.05)
+        assert now[0, 2] < start[0, 2] - 2.5  # lifted: nearer the camera
+        assert np.abs(now[2:] - start[2:]).max() > 0.5  # the sheet came along
+        measured = np.concatenate([seen.measured_mm["robot"], seen.measured_mm["tissue"]])
+        assert np.abs(measured - now).max() < 0.5  # 0.08 mm wrists, 0.17 mm tissue at most
+        left, right = world.render_pair(pos, occluded={"wrist0"})
+        assert left.shape == right.shape == (482, 644, 3)
+        hidden = tracker.update(left, right)
+        assert hidden.triangulated["robot"].tolist() == [False, True]
+    finally:
+        world.close()

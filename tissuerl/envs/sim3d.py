@@ -23,7 +23,7 @@ from tissuerl.envs.scene3d import STEREO_VIEWS, Scene3DConfig, build_scene3d
 from tissuerl.envs.scene_config import node_name
 from tissuerl.envs.sim import TissueSimulationError, _took_bad_step
 
-__all__ = ["TissueSim3D", "scene3d_xml"]
+__all__ = ["TissueSim3D", "scene3d_xml", "stereo_cameras"]
 
 # INTEGRATION is everything that affects the future: physics plus the mocap poses.
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -54,6 +54,17 @@ def _settled_state(scene: Scene3DConfig) -> np.ndarray:
     mujoco.mj_getState(model, data, state, _STATE)
     state.flags.writeable = False
     return state
+
+
+def stereo_cameras(scene: Scene3DConfig) -> tuple[PinholeCamera, PinholeCamera]:
+    """The (left, right) pinhole cameras of a 3-D scene, from its compiled model alone (the
+    cameras are fixed in the world: no physics needs to run)."""
+    model = mujoco.MjModel.from_xml_string(scene3d_xml(scene))
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)  # the camera poses
+    w, h = scene.image_width, scene.image_height
+    return tuple(PinholeCamera.from_model(model, data, view, w, h) for view in STEREO_VIEWS)
 
 
 class TissueSim3D:

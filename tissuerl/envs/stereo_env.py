@@ -9,12 +9,14 @@ import torch
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
 from tissuerl.envs.contract import TaskEnv
+from tissuerl.envs.sim3d import stereo_cameras
 from tissuerl.envs.task3d import Tissue3DConfig, Tissue3DTask
 
 if TYPE_CHECKING:
+    from tissuerl.envs.camera import PinholeCamera
     from tissuerl.vision import StereoCalibration, StereoConfig
 
-__all__ = ["VIEWS", "StereoTissueEnv"]
+__all__ = ["VIEWS", "StereoTissueEnv", "task_stereo_calibration", "task_stereo_config"]
 
 #: The stereo camera's views, in the order of every per-view key.
 VIEWS = ("left", "right")
@@ -128,34 +130,13 @@ class StereoTissueEnv(TaskEnv):
 
     def stereo_calibration(self) -> StereoCalibration:
         """The stereo camera in OpenCV's form, the left camera the reference (positions are
-        millimetres in its frame): what a demonstration's sidecar names and the tracker uses."""
-        from tissuerl.vision import StereoCalibration
-
-        left, right = self.cameras
-        poses = [(c.intrinsic_matrix(), *c.world_to_camera()) for c in (left, right)]
-        size = (self.config.image_width, self.config.image_height)
-        return StereoCalibration.from_poses(*poses[0], *poses[1], size)
+        millimetres in its frame): what a demonstration's sidecar names and the tracker uses
+        (:func:`task_stereo_calibration` of the config)."""
+        return _calibration(self.cameras, self.config)
 
     def default_stereo_config(self) -> StereoConfig:
-        """Green tissue points and blue wrists, each class's blob areas sized for this camera:
-        from a third of its sphere's image at the farthest depth it can reach (partly hidden)
-        to twice its image at the nearest (lifted towards the camera)."""
-        import dataclasses
-
-        from tissuerl.vision import StereoConfig, TrackerConfig
-
-        scene, cfg = self.config.scene, self.config
-        near_m = scene.camera_height_m - scene.wrist_height_m - cfg.lift_mm / 1000 - 0.01
-        far_m = scene.camera_height_m + scene.overhang_m + 0.01  # the flap hangs below the top
-        base = TrackerConfig.for_counts(self.num_points, self.num_arms)
-        classes = []
-        radii = (scene.marker_radius_m, scene.wrist_radius_m)  # tissue, robot
-        for cls, radius_m in zip(base.classes, radii, strict=True):
-            area = [np.pi * (scene.focal_px * radius_m / z) ** 2 for z in (far_m, near_m)]
-            classes.append(
-                dataclasses.replace(cls, min_area_px=area[0] / 3, max_area_px=2 * area[1])
-            )
-        return StereoConfig(tracker=dataclasses.replace(base, classes=tuple(classes)))
+        """The stereo tracker's settings for this camera (:func:`task_stereo_config`)."""
+        return task_stereo_config(self.config)
 
     @property
     def cameras(self):
@@ -239,3 +220,45 @@ class StereoTissueEnv(TaskEnv):
         for task in getattr(self, "tasks", []):
             task.sim.close()
         super().close(raise_if_closed=raise_if_closed)
+
+
+def task_stereo_calibration(config: Tissue3DConfig) -> StereoCalibration:
+    """A 3-D task's stereo camera in OpenCV's form, the left camera the reference, from its
+    scene alone (the model compiled, nothing simulated): the calibration its env's tracker,
+    its demonstrations and the robot side of the fake Raven track with.
+
+    Examples:
+        >>> task_stereo_calibration(Tissue3DConfig()).baseline_mm
+        8.0
+    """
+    return _calibration(stereo_cameras(config.scene), config)
+
+
+def task_stereo_config(config: Tissue3DConfig) -> StereoConfig:
+    """Green tissue points and blue wrists, each class's blob areas sized for a 3-D task's
+    camera: from a third of its sphere's image at the farthest depth it can reach (partly
+    hidden) to twice its image at the nearest (lifted towards the camera)."""
+    import dataclasses
+
+    from tissuerl.vision import StereoConfig, TrackerConfig
+
+    scene = config.scene
+    near_m = scene.camera_height_m - scene.wrist_height_m - config.lift_mm / 1000 - 0.01
+    far_m = scene.camera_height_m + scene.overhang_m + 0.01  # the flap hangs below the top
+    base = TrackerConfig.for_counts(config.num_points, config.num_arms)
+    classes = []
+    radii = (scene.marker_radius_m, scene.wrist_radius_m)  # tissue, robot
+    for cls, radius_m in zip(base.classes, radii, strict=True):
+        area = [np.pi * (scene.focal_px * radius_m / z) ** 2 for z in (far_m, near_m)]
+        classes.append(dataclasses.replace(cls, min_area_px=area[0] / 3, max_area_px=2 * area[1]))
+    return StereoConfig(tracker=dataclasses.replace(base, classes=tuple(classes)))
+
+
+def _calibration(
+    cameras: tuple[PinholeCamera, PinholeCamera], config: Tissue3DConfig
+) -> StereoCalibration:
+    from tissuerl.vision import StereoCalibration
+
+    poses = [(c.intrinsic_matrix(), *c.world_to_camera()) for c in cameras]
+    size = (config.image_width, config.image_height)
+    return StereoCalibration.from_poses(*poses[0], *poses[1], size)

@@ -9,7 +9,11 @@ only in PEDAL_DN; pedal up after the heartbeat timeout), moves the wrists of a
 ground-truth marker pixels on a second topic (``geometry_msgs/PolygonStamped``, stamped like the
 image; for tests and dry runs without a tracker).
 With ``--world sim`` the arms drive the grippers of the simulated tissue (``tissuerl.envs``)
-instead of the kinematic toy, and the camera shows the simulated state.
+instead of the kinematic toy, and the camera shows the simulated state. With a 3-D task
+(``--world sim --task tissue3d``) the arms' x, y and z move the grippers in 3-D (z lifts
+them), the stereo camera's two views go out on ``--left-image-topic`` and
+``--right-image-topic`` with the same stamp, and the ground-truth markers are millimetres
+``(x, y, z)`` in the left camera's OpenCV frame.
 
 Faults are injected by publishing JSON on ``/fake_raven/fault`` (``std_msgs/String``)::
 
@@ -41,7 +45,7 @@ import numpy as np
 
 from tissuerl.hardware.control.safety import RunLevel
 from tissuerl.hardware.fake.kinematic_world import FakeWorld
-from tissuerl.hardware.fake.world import World
+from tissuerl.hardware.fake.world import StereoWorld, World
 from tissuerl.hardware.ros.messages import STATE_VERSIONS, load_raven_messages
 
 __all__ = ["FakeRaven", "main", "make_world", "parse_args"]
@@ -72,6 +76,7 @@ class FakeRaven:
 
         self.args = args
         self.world = make_world(args.world, args.render, args.task)
+        self.stereo = isinstance(self.world, StereoWorld)
         self.msgs = load_raven_messages(args.state_version)
         self.rng = np.random.default_rng(args.seed)
         self.lock = threading.Lock()
@@ -90,7 +95,11 @@ class FakeRaven:
         self.last_seq = 0
         self.logfile: TextIO | None = open(args.log, "a", buffering=1) if args.log else None  # noqa: SIM115
         self.state_pub = rospy.Publisher("/ravenstate", self.msgs.state, queue_size=1)
-        self.image_pub = rospy.Publisher(args.image_topic, Image, queue_size=1)
+        topics = (
+            (args.left_image_topic, args.right_image_topic) if self.stereo else (args.image_topic,)
+        )
+        self.image_pubs = [rospy.Publisher(t, Image, queue_size=1) for t in topics]
+        self._last_frame_s: float | None = None
         self.marker_pub = rospy.Publisher(args.marker_topic, PolygonStamped, queue_size=1)
         # rospy's own queue would drop silently; take every message and apply the robot's
         # queue-1 rule in step(), where each dropped message is logged
@@ -161,7 +170,7 @@ class FakeRaven:
                 "incr": incr,
                 "quat": quat,
                 "pos": self.pos_um.tolist(),
-                "wrist_px": self.world.wrist_px(self.pos_um).tolist(),
+                **self._wrists(self.pos_um),
             }
         )
 
@@ -186,6 +195,12 @@ class FakeRaven:
             if due:
                 self._apply(due[-1])
 
+    def _wrists(self, pos_um: np.ndarray) -> dict[str, list]:
+        """The wrists' positions for the log: ``wrist_px``, or ``wrist_mm`` in 3-D."""
+        if self.stereo:
+            return {"wrist_mm": self.world.wrist_mm(pos_um).tolist()}
+        return {"wrist_px": self.world.wrist_px(pos_um).tolist()}
+
     def _state_msg(self, msg: Any, seq: int, stamp: Any) -> Any:
         msg.hdr.seq, msg.hdr.stamp = seq, stamp
         msg.runlevel = int(self.runlevel)
@@ -194,29 +209,53 @@ class FakeRaven:
         msg.pos, msg.pos_d = pos, pos  # the fake tracks its desired position exactly
         return msg
 
-    def camera_frame(self) -> tuple[Any, Any]:
-        """The image and ground-truth marker messages for the current arm positions."""
+    def _frame_dt(self, now: float) -> float:
+        """Simulated seconds for this frame: one camera period, or for a world advanced by the
+        clock the time since its last frame (at most 0.25 s: a stall is not caught up)."""
+        period = 1.0 / max(self.args.camera_rate, 1.0)
+        last, self._last_frame_s = self._last_frame_s, now
+        if not getattr(self.world, "advance_by_clock", False) or last is None:
+            return period
+        return min(max(now - last, 1e-3), 0.25)
+
+    def _image_msg(self, rgb: np.ndarray, stamp: Any, frame_id: str) -> Any:
+        enc = self.args.image_encoding
+        img = {"rgb8": rgb, "bgr8": rgb[..., ::-1], "mono8": rgb.mean(axis=2).astype(np.uint8)}[enc]
+        msg = self._Image()
+        msg.header.stamp = stamp
+        msg.header.frame_id = frame_id
+        msg.height, msg.width = img.shape[:2]
+        msg.encoding, msg.is_bigendian = enc, 0
+        msg.step = img.shape[1] * (3 if img.ndim == 3 else 1)
+        msg.data = np.ascontiguousarray(img).tobytes()
+        return msg
+
+    def camera_frame(self) -> tuple[list[Any], Any]:
+        """The image messages (one, or the left and right views of a stereo world, stamped
+        alike) and the ground-truth marker message for the current arm positions."""
         import rospy
 
         stamp = rospy.Time.now()  # the exposure: a camera driver stamps capture, not publish
         with self.lock:
             pos, occluded = self.pos_um.copy(), set(self.occluded)
-        self.world.advance(pos, 1.0 / max(self.args.camera_rate, 1.0))
-        rgb = self.world.render(pos, occluded)
-        enc = self.args.image_encoding
-        img = {"rgb8": rgb, "bgr8": rgb[..., ::-1], "mono8": rgb.mean(axis=2).astype(np.uint8)}[enc]
-        msg = self._Image()
-        msg.header.stamp = stamp
-        msg.header.frame_id = "camera"
-        msg.height, msg.width = img.shape[:2]
-        msg.encoding, msg.is_bigendian = enc, 0
-        msg.step = img.shape[1] * (3 if img.ndim == 3 else 1)
-        msg.data = np.ascontiguousarray(img).tobytes()
+        self.world.advance(pos, self._frame_dt(time.monotonic()))
         markers = self._Markers()
-        markers.header.stamp, markers.header.frame_id = stamp, "camera"
+        markers.header.stamp = stamp
+        if self.stereo:
+            left, right = self.world.render_pair(pos, occluded)
+            images = [
+                self._image_msg(left, stamp, "camera_left"),
+                self._image_msg(right, stamp, "camera_right"),
+            ]
+            markers.header.frame_id = "camera_left"  # mm in the left camera's OpenCV frame
+            xyz = self.world.markers(pos, occluded).astype(float)
+            markers.polygon.points = [self._Point(x=x, y=y, z=z) for x, y, z in xyz]
+            return images, markers
+        images = [self._image_msg(self.world.render(pos, occluded), stamp, "camera")]
+        markers.header.frame_id = "camera"
         uv = self.world.markers(pos, occluded).astype(float)
         markers.polygon.points = [self._Point(x=u, y=v, z=0.0) for u, v in uv]
-        return msg, markers
+        return images, markers
 
     def _camera_loop(self) -> None:
         import rospy
@@ -225,8 +264,9 @@ class FakeRaven:
         next_t = time.monotonic()
         while not rospy.is_shutdown():
             if time.monotonic() >= self.camera_stale_until:  # a stalled camera sends nothing
-                image, markers = self.camera_frame()
-                self.image_pub.publish(image)
+                images, markers = self.camera_frame()
+                for pub, image in zip(self.image_pubs, images, strict=True):
+                    pub.publish(image)
                 self.marker_pub.publish(markers)
             next_t = max(next_t + period, time.monotonic())
             time.sleep(max(0.0, next_t - time.monotonic()))
@@ -258,31 +298,46 @@ class FakeRaven:
                 self.logfile.close()
 
 
-def make_world(kind: str = "kinematic", render: str = "raster", task: str = "paper") -> World:
+def make_world(
+    kind: str = "kinematic", render: str | None = None, task: str = "paper"
+) -> World | StereoWorld:
     """The world the fake arms move.
 
     Args:
         kind: ``"kinematic"`` (:class:`FakeWorld`) or ``"sim"``
-            (:class:`~tissuerl.hardware.fake.sim_world.SimWorld`, the MuJoCo tissue).
-        render: the sim world's camera, ``"raster"`` or ``"mujoco"``.
+            (:class:`~tissuerl.hardware.fake.sim_world.SimWorld`, the MuJoCo tissue, or for a
+            3-D task :class:`~tissuerl.hardware.fake.sim_world3d.SimWorld3D`).
+        render: the planar sim world's camera, ``"raster"`` (default) or ``"mujoco"``; the
+            3-D world renders with MuJoCo only.
         task: the registered task whose tissue the sim world simulates (``tissuerl.make``).
 
     Raises:
-        ValueError: for another ``kind``, or a task the sim world cannot simulate.
+        ValueError: for another ``kind``, or a task or renderer the sim world cannot use.
     """
     if kind == "kinematic":
         return FakeWorld()
     if kind == "sim":
         from tissuerl.envs import TissueConfig, task_entry
-        from tissuerl.hardware.fake.sim_world import SimWorld
+        from tissuerl.envs.task3d import Tissue3DConfig
 
         config = task_entry(task).config
-        if not isinstance(config, TissueConfig):  # e.g. the 3-D task: a stereo camera, mm
+        if isinstance(config, Tissue3DConfig):
+            if render not in (None, "mujoco"):
+                raise ValueError(
+                    f"the 3-D task {task!r} is rendered by MuJoCo in both stereo views: leave "
+                    f"--render out (or pass --render mujoco), not {render!r}"
+                )
+            from tissuerl.hardware.fake.sim_world3d import SimWorld3D
+
+            return SimWorld3D(config)
+        if not isinstance(config, TissueConfig):
             raise ValueError(
-                f"the fake Raven's sim world simulates the planar tissue tasks; {task!r} is a "
-                f"{type(config).__name__} (3-D servoing on the fake Raven is not built yet)"
+                f"the fake Raven's sim world simulates the planar tissue tasks and the 3-D "
+                f"tissue tasks; {task!r} is a {type(config).__name__}"
             )
-        return SimWorld(config, render=render)
+        from tissuerl.hardware.fake.sim_world import SimWorld
+
+        return SimWorld(config, render=render or "raster")
     raise ValueError(f"unknown world {kind!r}: choose 'kinematic' or 'sim'")
 
 
@@ -294,7 +349,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--state-version", choices=sorted(STATE_VERSIONS), default="current")
     p.add_argument("--rate", type=float, default=1000.0, help="state rate, Hz (robot: 1000)")
     p.add_argument("--camera-rate", type=float, default=30.0, help="image rate, Hz (0: no camera)")
-    p.add_argument("--image-topic", default="/camera/image_raw")
+    p.add_argument("--image-topic", default="/camera/image_raw", help="camera of a planar world")
+    p.add_argument(
+        "--left-image-topic", default="/camera/left/image_raw", help="3-D world: left view"
+    )
+    p.add_argument(
+        "--right-image-topic", default="/camera/right/image_raw", help="3-D world: right view"
+    )
     p.add_argument("--image-encoding", choices=ENCODINGS, default="rgb8")
     p.add_argument("--marker-topic", default="/fake_raven/markers")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, help="seconds (robot: 5)")
@@ -316,8 +377,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--render",
         choices=["raster", "mujoco"],
-        default="raster",
-        help="sim world's camera: OpenCV drawing of the simulated state, or MuJoCo (slow on CPU)",
+        default=None,
+        help="planar sim world's camera: OpenCV drawing of the simulated state (default), or "
+        "MuJoCo (slow on CPU); a 3-D task's two views are always MuJoCo's",
     )
     return p.parse_args(argv)
 

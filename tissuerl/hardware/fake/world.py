@@ -5,6 +5,11 @@ kinematic toy :class:`~tissuerl.hardware.fake.kinematic_world.FakeWorld` and the
 tissue :class:`~tissuerl.hardware.fake.sim_world.SimWorld` implement it, and another simulator
 can stand in by implementing it too. Markers are named ``wrist0``, ``wrist1``, ...,
 ``tissue0``, ``tissue1``, ... (:func:`marker_names`), wrists first.
+
+A world seen by a stereo camera is a :class:`StereoWorld` instead (the 3-D tissue,
+:class:`~tissuerl.hardware.fake.sim_world3d.SimWorld3D`): the same protocol with markers in
+millimetres in the left camera's frame and two renders, one per view; the node publishes
+both views with the same stamp.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["World", "hide_markers", "marker_names"]
+__all__ = ["StereoWorld", "World", "hide_markers", "marker_names"]
 
 
 @runtime_checkable
@@ -53,6 +58,52 @@ class World(Protocol):
 
     def close(self) -> None:
         """Free what the world holds (threads, renderers)."""
+        ...
+
+
+@runtime_checkable
+class StereoWorld(Protocol):
+    """A :class:`World` seen by a stereo camera: positions in millimetres, two views.
+
+    Markers and wrists are millimetres ``(x, y, z)`` in the left camera's OpenCV frame
+    (:data:`tissuerl.frames.CAMERA`). A world whose ``advance_by_clock`` is True is
+    advanced by the wall-clock time between camera frames (its renders are slower than the
+    camera rate; its physics must keep real time).
+
+    Attributes:
+        home_um: each arm's starting position, microns ``[A, 3]``.
+        num_arms: ``A``.
+        num_points: tissue points ``P``.
+    """
+
+    home_um: np.ndarray
+    num_arms: int
+    num_points: int
+
+    def wrist_mm(self, pos_um: np.ndarray) -> np.ndarray:
+        """Where the wrists are (or will be, once settled) at ``pos_um``, mm ``[A, 3]``."""
+        ...
+
+    def advance(self, pos_um: np.ndarray, dt_s: float) -> None:
+        """Let ``dt_s`` seconds pass with the arms moving to ``pos_um``."""
+        ...
+
+    def markers(self, pos_um: np.ndarray, occluded: Collection[str] = ()) -> np.ndarray:
+        """Wrists then tissue points, mm ``[A + P, 3]``, NaN where ``occluded``."""
+        ...
+
+    def marker_names(self) -> list[str]:
+        """Names of the markers in the order of :meth:`markers`."""
+        ...
+
+    def render_pair(
+        self, pos_um: np.ndarray, occluded: Collection[str] = ()
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The ``(left, right)`` views, RGB uint8 ``[H, W, 3]`` each, taken at one instant."""
+        ...
+
+    def close(self) -> None:
+        """Free what the world holds."""
         ...
 
 
