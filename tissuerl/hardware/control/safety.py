@@ -37,7 +37,10 @@ class SafetyLimits:
 
     Args:
         workspace_px: per arm ``((u_min, v_min), (u_max, v_max))``, pixels: the image square each
-            wrist must stay in (the paper's occlusion guard). None disables the image check.
+            wrist must stay in (the paper's occlusion guard). For wrists tracked in a stereo
+            camera's frame, per arm ``((x_min, y_min, z_min), (x_max, y_max, z_max))`` mm: the
+            box each wrist must stay in, checked the same way with a ``[A, 3, 3]`` Jacobian
+            (mm per micron). None disables the check.
         robot_box_um: per arm ``((x_min, y_min, z_min), (x_max, y_max, z_max))``, microns, in
             the arm's base frame. None disables the robot-space check.
         max_step_um: largest Euclidean increment of one arm in one message, microns (public
@@ -52,6 +55,7 @@ class SafetyLimits:
             prediction (last frame plus the image Jacobian times what was sent since) misses
             messages still in flight when the frame was taken (about 1.4 px each at 180 um and
             125 um per pixel), the Jacobian's error and tracking noise; the margin absorbs them.
+            In mm with boxes in mm (0.5 is about three messages at 180 um, plus depth noise).
 
     Examples:
         >>> limits = SafetyLimits(robot_box_um=(((-5e4,) * 3, (5e4,) * 3),) * 2)
@@ -88,7 +92,8 @@ class SafetyInputs:
         runlevel: the robot's last reported run level, or None before the first state.
         state_age_s: seconds since the last ``/ravenstate`` arrived (inf before the first).
         pos_um: last reported wrist positions, microns ``[A, 3]``, or None.
-        wrist_px: last tracked wrist positions, pixels ``[A, 2]``, or None when tracking is lost.
+        wrist_px: last tracked wrist positions, pixels ``[A, 2]`` (mm ``[A, 3]`` in a camera
+            frame), or None when tracking is lost.
         tracking_age_s: seconds since ``wrist_px`` was measured.
         moved_since_track_um: increments sent since ``wrist_px`` was measured, microns ``[A, 3]``.
         robot_moved_since_track_um: the same displacement as the robot reports it (reported
@@ -96,7 +101,8 @@ class SafetyInputs:
             ``[A, 3]``. The image check keeps both predictions inside the square: the first
             misses commands that the robot applied late (a stalled loop, latency), the second
             commands still in flight.
-        px_per_um: image Jacobian per arm, pixels per micron ``[A, 2, 3]``, or None when unknown.
+        px_per_um: image Jacobian per arm, pixels per micron ``[A, 2, 3]`` (mm per micron
+            ``[A, 3, 3]`` in a camera frame), or None when unknown.
     """
 
     runlevel: int | None
@@ -147,16 +153,17 @@ class SafetyMonitor:
     def __init__(self, limits: SafetyLimits, num_arms: int = 2) -> None:
         self.limits = limits
         self.num_arms = num_arms
-        self._boxes_px = self._as_boxes(limits.workspace_px, 2)
-        self._boxes_um = self._as_boxes(limits.robot_box_um, 3)
+        self._boxes_px = self._as_boxes(limits.workspace_px, (2, 3))
+        self._boxes_um = self._as_boxes(limits.robot_box_um, (3,))
         self._period_um = np.zeros(num_arms)
 
-    def _as_boxes(self, boxes: Sequence[Box] | None, dim: int) -> np.ndarray | None:
+    def _as_boxes(self, boxes: Sequence[Box] | None, dims: tuple[int, ...]) -> np.ndarray | None:
         if boxes is None:
             return None
         arr = np.asarray(boxes, dtype=np.float64)
-        if arr.shape != (self.num_arms, 2, dim):
-            raise ValueError(f"expected {self.num_arms} boxes of shape (2, {dim}), got {arr.shape}")
+        if arr.ndim != 3 or arr.shape[:2] != (self.num_arms, 2) or arr.shape[2] not in dims:
+            shapes = " or ".join(f"(2, {d})" for d in dims)
+            raise ValueError(f"expected {self.num_arms} boxes of shape {shapes}, got {arr.shape}")
         return arr
 
     def start_period(self) -> None:
@@ -264,6 +271,12 @@ class SafetyMonitor:
             inside = bool(np.all(px >= lo) and np.all(px <= hi))
             return (1.0, "") if inside else (0.0, "outside image workspace, no image Jacobian")
         jac = np.asarray(inputs.px_per_um[arm], dtype=np.float64)
+        if jac.shape[0] != len(px) or len(px) != len(lo):
+            raise ValueError(
+                f"arm {arm}: the workspace has {len(lo)} coordinates, the wrist {len(px)} and "
+                f"the Jacobian {jac.shape[0]} rows: track, calibrate and bound the wrists in one "
+                "frame (pixels, or mm in a camera frame)"
+            )
         moved = [
             np.asarray(m[arm], dtype=np.float64)
             for m in (inputs.moved_since_track_um, inputs.robot_moved_since_track_um)

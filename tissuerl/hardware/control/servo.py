@@ -1,10 +1,13 @@
-"""Image-based visual servoing of the robot wrists.
+"""Visual servoing of the robot wrists, in the image or in a stereo camera's frame.
 
-Each arm's image motion is modelled locally as ``d_px = J d_um`` with an image Jacobian ``J``
-(``[2, 3]`` pixels per micron) estimated from small calibration moves at start-up and refined
-online with Broyden's rank-one update from the observed motion. The controller is proportional
-in the image, mapped to the robot with the damped pseudo-inverse of ``J``; the link splits each
-update into messages under the per-message cap.
+Each arm's measured motion is modelled locally as ``d_meas = J d_um`` with a Jacobian ``J``
+(``[D, 3]``: ``[2, 3]`` pixels per micron for wrists tracked in one image, ``[3, 3]``
+millimetres per micron for wrists triangulated by a stereo camera) estimated from small
+calibration moves along the robot's axes at start-up and refined online with Broyden's
+rank-one update from the observed motion. The controller is proportional in the measured
+frame, mapped to the robot with the damped pseudo-inverse of ``J``; the link splits each
+update into messages under the per-message cap. Arguments named ``_px`` carry the measured
+frame's unit (pixels, or mm in a camera frame), as throughout the library.
 
 Why hand-written: no library in the design's dependency set provides an uncalibrated image
 Jacobian servo; the linear algebra is three NumPy lines.
@@ -21,7 +24,7 @@ import numpy as np
 
 __all__ = ["ImageJacobian", "ServoConfig", "ServoResult", "VisualServo", "WristMeasure"]
 
-#: ``measure(after_s, timeout_s) -> (wrist_px [A, 2] or None, measured_s)``: the newest wrist
+#: ``measure(after_s, timeout_s) -> (wrist_px [A, D] or None, measured_s)``: the newest wrist
 #: measurement taken after ``after_s`` (``time.monotonic()`` seconds), or None when tracking
 #: is lost; ``measured_s`` is when it was taken (a camera's exposure, not the image's arrival),
 #: so passing it back as ``after_s`` waits for the next measurement.
@@ -43,12 +46,19 @@ class _Link(Protocol):  # the part of RavenLink the servo uses (keeps the servo 
 class ServoConfig:
     """Visual servo settings.
 
+    Pixel quantities are in the measured frame's unit: millimetres for wrists tracked in a
+    stereo camera's frame (:meth:`for_camera_frame`).
+
     Args:
-        gain: fraction of the pixel error corrected per camera frame (0, 1].
+        gain: fraction of the measured error corrected per camera frame (0, 1].
         max_update_um: cap on one arm's commanded increment per camera frame, microns.
         tolerance_px: the servo stops early when every wrist is this close, pixels.
         calib_step_um: size of each calibration move along one robot axis, microns.
         calib_axes: robot axes moved during calibration (and used by the servo).
+        calib_signs: directions of the calibration moves along each axis, each move undone
+            after it: ``(1.0, -1.0)`` both ways; ``(1.0,)`` only towards +, for a robot
+            whose grasped tissue lies on something that would stop a move the other way
+            (the fit would then see half the motion).
         damping_px: damping of the pseudo-inverse, pixels (keeps steps bounded near a
             singular Jacobian).
         broyden_rate: weight of each online Jacobian update, [0, 1]; 0 disables refinement.
@@ -65,11 +75,41 @@ class ServoConfig:
     tolerance_px: float = 0.5
     calib_step_um: float = 1_000.0
     calib_axes: tuple[int, ...] = (0, 1, 2)
+    calib_signs: tuple[float, ...] = (1.0, -1.0)
     damping_px: float = 0.05
     broyden_rate: float = 0.1
     min_motion_um: float = 100.0
     frame_timeout_s: float = 0.5
     calib_lost_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not self.calib_signs or any(abs(x) != 1.0 for x in self.calib_signs):
+            raise ValueError(
+                f"ServoConfig.calib_signs must be a non-empty tuple of 1.0 and -1.0, got "
+                f"{self.calib_signs}"
+            )
+
+    @classmethod
+    def for_camera_frame(cls, **overrides: float) -> ServoConfig:
+        """Settings for wrists triangulated in millimetres (a stereo camera's frame).
+
+        Stops within 0.1 mm; 2 mm calibration moves (triangulated depth is noisier than a
+        pixel: 0.1-0.2 mm against 0.05 px), in + only (a robot whose +z lifts the grasped
+        tissue off its support: the fake Raven's 3-D world); online refinement only from
+        moves of 0.5 mm or more, above the depth noise.
+
+        Examples:
+            >>> ServoConfig.for_camera_frame().tolerance_px  # mm
+            0.1
+        """
+        base = {
+            "tolerance_px": 0.1,
+            "calib_step_um": 2_000.0,
+            "calib_signs": (1.0,),
+            "damping_px": 0.01,
+            "min_motion_um": 500.0,
+        }
+        return cls(**{**base, **overrides})
 
 
 @dataclass(frozen=True)
@@ -78,8 +118,8 @@ class ServoResult:
 
     Attributes:
         residual_px: per-arm distance between desired and last measured wrist, pixels ``[A]``
-            (NaN where tracking was lost).
-        wrist_px: last measured wrist positions, pixels ``[A, 2]`` (NaN when lost).
+            (NaN where tracking was lost); mm in a camera frame.
+        wrist_px: last measured wrist positions, pixels ``[A, D]`` (NaN when lost).
         frames: camera measurements used.
         reason: why the servo stopped early (``"tracking lost"``), or None.
     """
@@ -91,11 +131,15 @@ class ServoResult:
 
 
 class ImageJacobian:
-    """Per-arm image Jacobians ``[A, 2, 3]``, pixels per micron.
+    """Per-arm Jacobians ``[A, D, 3]`` of the measured wrist positions, per micron.
+
+    ``D = 2`` (the default): pixels per micron, wrists tracked in one image; ``D = 3``:
+    millimetres per micron, wrists triangulated in a stereo camera's frame.
 
     Args:
         num_arms: number of arms ``A``.
         axes: robot axes in use; the columns of the others stay zero.
+        dim: coordinates ``D`` of a measured wrist position.
 
     Examples:
         >>> import numpy as np
@@ -103,16 +147,23 @@ class ImageJacobian:
         >>> jac.fit(0, np.array([[100.0, 0, 0], [0, 100, 0]]), np.array([[1.0, 0], [0, -1]]))
         >>> jac.matrix[0].round(3).tolist()
         [[0.01, 0.0, 0.0], [0.0, -0.01, 0.0]]
+        >>> stereo = ImageJacobian(num_arms=1, dim=3)  # mm per micron
+        >>> stereo.fit(0, np.eye(3) * 1000.0, np.diag([1.0, -1.0, -1.0]))
+        >>> stereo.solve(0, np.array([0.0, 0.0, -2.0]), damping_px=0.0).round(6).tolist()
+        [0.0, 0.0, 2000.0]
     """
 
-    def __init__(self, num_arms: int = 2, axes: tuple[int, ...] = (0, 1, 2)) -> None:
+    def __init__(self, num_arms: int = 2, axes: tuple[int, ...] = (0, 1, 2), dim: int = 2) -> None:
+        if dim < 1:
+            raise ValueError(f"ImageJacobian.dim must be >= 1, got {dim}")
         self.num_arms = num_arms
         self.axes = tuple(axes)
-        self.matrix = np.zeros((num_arms, 2, 3))
+        self.dim = dim
+        self.matrix = np.zeros((num_arms, dim, 3))
         self.calibrated = np.zeros(num_arms, dtype=bool)
 
     def fit(self, arm: int, moves_um: np.ndarray, shifts_px: np.ndarray) -> None:
-        """Least-squares estimate from robot moves ``[K, 3]`` and the image shifts ``[K, 2]``."""
+        """Least-squares estimate from robot moves ``[K, 3]`` and the measured shifts ``[K, D]``."""
         ax = list(self.axes)
         sol, *_ = np.linalg.lstsq(np.asarray(moves_um)[:, ax], np.asarray(shifts_px), rcond=None)
         self.matrix[arm] = 0.0
@@ -120,7 +171,7 @@ class ImageJacobian:
         self.calibrated[arm] = True
 
     def refine(self, arm: int, move_um: np.ndarray, shift_px: np.ndarray, rate: float) -> None:
-        """Broyden's rank-one update from one observed move (microns) and shift (pixels)."""
+        """Broyden's rank-one update from one observed move (microns) and shift ``[D]``."""
         d = np.zeros(3)
         d[list(self.axes)] = np.asarray(move_um)[list(self.axes)]
         dd = float(d @ d)
@@ -130,15 +181,19 @@ class ImageJacobian:
         self.matrix[arm] += rate * np.outer(err, d) / dd
 
     def solve(self, arm: int, shift_px: np.ndarray, damping_px: float) -> np.ndarray:
-        """Robot move (microns ``[3]``) giving ``shift_px``: damped least squares."""
+        """Robot move (microns ``[3]``) giving ``shift_px`` ``[D]``: damped least squares."""
         jac = self.matrix[arm]
-        # scale the damping to the Jacobian's size so it is expressed in pixels
+        # scale the damping to the Jacobian's size so it is expressed in the measured unit
         lam = (damping_px * np.linalg.norm(jac)) ** 2
-        return jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(2), np.asarray(shift_px))
+        return jac.T @ np.linalg.solve(jac @ jac.T + lam * np.eye(self.dim), np.asarray(shift_px))
 
 
 class VisualServo:
-    """Moves each wrist to its desired image position within a control period.
+    """Moves each wrist to its desired measured position within a control period.
+
+    The measured position is a wrist's pixels in one image (``dim=2``) or its millimetres in
+    a stereo camera's frame (``dim=3``, with :meth:`ServoConfig.for_camera_frame`); the
+    Jacobian is calibrated from moves along the robot's axes either way.
 
     Args:
         link: a connected :class:`~tissuerl.hardware.ros.RavenLink` (or anything with its
@@ -147,6 +202,7 @@ class VisualServo:
         measure: returns tracked wrist pixels after a given time (see :data:`WristMeasure`).
         config: servo settings.
         num_arms: number of arms ``A``.
+        dim: coordinates ``D`` of a measured wrist position (2: pixels, 3: mm).
 
     Examples:
         >>> servo = VisualServo(link, measure)  # doctest: +SKIP
@@ -162,12 +218,14 @@ class VisualServo:
         config: ServoConfig | None = None,
         *,
         num_arms: int = 2,
+        dim: int = 2,
     ) -> None:
         self.link = link
         self.measure = measure
         self.config = config or ServoConfig()
         self.num_arms = num_arms
-        self.jacobian = ImageJacobian(num_arms, self.config.calib_axes)
+        self.dim = dim
+        self.jacobian = ImageJacobian(num_arms, self.config.calib_axes, dim)
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (wrist_px, pos_um)
         self._measured_s = -np.inf  # when the last measurement was taken (monotonic s)
 
@@ -252,13 +310,14 @@ class VisualServo:
         return value
 
     def calibrate(self) -> np.ndarray:
-        """Estimate each arm's image Jacobian from +-``calib_step_um`` moves on each axis.
+        """Estimate each arm's Jacobian from ``calib_step_um`` moves on each axis, in each of
+        ``calib_signs``.
 
         Both arms move together (each arm's image motion depends only on its own move); every
         move is undone. Robot motion is taken from ``/ravenstate``, not from what was sent.
 
         Returns:
-            The Jacobians, pixels per micron ``[A, 2, 3]``.
+            The Jacobians, measured unit per micron ``[A, D, 3]``.
 
         Raises:
             RuntimeError: when tracking, robot state or motion is unavailable.
@@ -268,7 +327,7 @@ class VisualServo:
         moves = [[] for _ in range(self.num_arms)]
         shifts = [[] for _ in range(self.num_arms)]
         for axis in cfg.calib_axes:
-            for sign in (1.0, -1.0):
+            for sign in cfg.calib_signs:
                 inc = np.zeros((self.num_arms, 3))
                 inc[:, axis] = sign * cfg.calib_step_um
                 px1, moved = self._move_and_measure(inc)
@@ -312,7 +371,7 @@ class VisualServo:
         self._last = (wrist_px.copy(), pos.copy())
 
     def servo_to(self, desired_px: np.ndarray, period_s: float) -> ServoResult:
-        """Servo the wrists to ``desired_px`` (pixels ``[A, 2]``) for at most ``period_s`` seconds.
+        """Servo the wrists to ``desired_px`` (``[A, D]``) for at most ``period_s`` seconds.
 
         Returns:
             The residual per arm and the last measurement. When tracking is lost the robot is
@@ -324,14 +383,14 @@ class VisualServo:
         self.link.start_period()
         deadline = time.monotonic() + period_s
         frames, after = 0, self._measured_s  # the newest frame is as good as one from now
-        wrist = np.full((self.num_arms, 2), np.nan)
+        wrist = np.full((self.num_arms, self.dim), np.nan)
         reason = None
         while time.monotonic() < deadline:
             px, measured_s = self._observe_at(after)
             after = measured_s  # the next frame, however late it arrives
             if px is None:
                 self.link.command(np.zeros((self.num_arms, 3)))
-                wrist, reason = np.full((self.num_arms, 2), np.nan), "tracking lost"
+                wrist, reason = np.full((self.num_arms, self.dim), np.nan), "tracking lost"
                 break
             frames += 1
             wrist = px
