@@ -70,7 +70,7 @@ def make_env(args: argparse.Namespace, **kwargs):
     if args.backend == "sim":
         return tissuerl.make(args.task, seed=args.seed, obs_source=args.obs, **kwargs)
     if args.backend == "ros":  # a Raven II/IV, or the fake node, over ROS 1
-        from tissuerl.envs import TaskSpec, task_entry
+        from tissuerl.envs import task_entry
         from tissuerl.hardware.env import make_ros_env
 
         show_warnings()
@@ -79,7 +79,7 @@ def make_env(args: argparse.Namespace, **kwargs):
             state_stale_s=args.state_stale,
             camera_stale_s=args.camera_stale,
         )
-        config = TaskSpec.of(task_entry(args.task).config)
+        config = task_entry(args.task).config  # a 3-D task's: calibration, boxes
         return make_ros_env(ros_config(args), config, fault_limits=limits)
     raise SystemExit(f"unknown backend {args.backend!r}; this build offers: sim, ros")
 
@@ -291,6 +291,11 @@ def load_stereo_demos(args, learner, summary: dict) -> None:
 
     if args.demos is not None:
         paths = demo_files(args.demos)
+    elif args.backend == "ros":
+        raise SystemExit(
+            "--mode lfd on a 3-D task over ROS needs --demos (stereo demonstration videos): "
+            "recording stereo demonstrations on the robot is not built yet; or use --mode rl"
+        )
     else:
         first = 6000 + 10 * args.seed  # demonstrations' own seeds, apart from the targets'
         seeds = range(first, first + args.num_demos)

@@ -49,6 +49,21 @@ def add_ros_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParse
     g.add_argument("--automove-topic", default=_D.automove_topic, help="raven_automove topic")
     g.add_argument("--image-topic", default=_D.image_topic, help="sensor_msgs/Image topic")
     g.add_argument(
+        "--left-image-topic",
+        default=_D.left_image_topic,
+        help="a 3-D task's stereo camera: the left view (paired with the right by stamp)",
+    )
+    g.add_argument(
+        "--right-image-topic", default=_D.right_image_topic, help="the stereo camera's right view"
+    )
+    g.add_argument(
+        "--stereo-calibration",
+        default=_D.stereo_calibration,
+        metavar="FILE",
+        help="a 3-D task's StereoCalibration JSON (cv2.stereoCalibrate's result); default: the "
+        "task's own simulated stereo camera, which the fake Raven renders",
+    )
+    g.add_argument(
         "--state-version",
         choices=sorted(STATE_VERSIONS),
         default=_D.state_version,
@@ -105,6 +120,9 @@ def ros_config(args: argparse.Namespace) -> RosBackendConfig:
         state_topic=args.state_topic,
         automove_topic=args.automove_topic,
         image_topic=args.image_topic,
+        left_image_topic=args.left_image_topic,
+        right_image_topic=args.right_image_topic,
+        stereo_calibration=args.stereo_calibration,
         state_version=args.state_version,
         marker_topic=args.marker_topic,
         workspace_px=workspace,

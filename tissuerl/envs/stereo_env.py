@@ -16,7 +16,14 @@ if TYPE_CHECKING:
     from tissuerl.envs.camera import PinholeCamera
     from tissuerl.vision import StereoCalibration, StereoConfig
 
-__all__ = ["VIEWS", "StereoTissueEnv", "task_stereo_calibration", "task_stereo_config"]
+__all__ = [
+    "VIEWS",
+    "StereoTissueEnv",
+    "stereo_tracking_specs",
+    "stereo_view_specs",
+    "task_stereo_calibration",
+    "task_stereo_config",
+]
 
 #: The stereo camera's views, in the order of every per-view key.
 VIEWS = ("left", "right")
@@ -112,21 +119,13 @@ class StereoTissueEnv(TaskEnv):
 
     def _make_specs(self) -> None:
         super()._make_specs()
-        bs, p, a = self.batch_size, self.num_points, self.num_arms
+        size = (self.config.image_height, self.config.image_width) if self.from_pixels else None
         obs = self.observation_spec
-        for view in VIEWS:
-            obs[f"tissue_px_{view}"] = Unbounded(shape=(*bs, p, 2), dtype=torch.float32)
-            obs[f"robot_px_{view}"] = Unbounded(shape=(*bs, a, 2), dtype=torch.float32)
-        if self.from_pixels:
-            shape = (*bs, self.config.image_height, self.config.image_width, 3)
-            obs["pixels_right"] = Bounded(low=0, high=255, shape=shape, dtype=torch.uint8)
+        obs.update(stereo_view_specs(self.batch_size, self.num_points, self.num_arms, size))
         self.observation_spec = obs
 
     def _tracking_specs(self) -> Composite:
-        bs, p, a = self.batch_size, self.num_points, self.num_arms
-        flags = {"tissue_found": (p,), "robot_found": (a,), "tracking_ok": (1,)}
-        specs = {k: Categorical(2, shape=(*bs, *s), dtype=torch.bool) for k, s in flags.items()}
-        return Composite(specs, shape=bs)
+        return stereo_tracking_specs(self.batch_size, self.num_points, self.num_arms)
 
     def stereo_calibration(self) -> StereoCalibration:
         """The stereo camera in OpenCV's form, the left camera the reference (positions are
@@ -220,6 +219,33 @@ class StereoTissueEnv(TaskEnv):
         for task in getattr(self, "tasks", []):
             task.sim.close()
         super().close(raise_if_closed=raise_if_closed)
+
+
+def stereo_view_specs(
+    batch_size: torch.Size, num_points: int, num_arms: int, image_hw: tuple[int, int] | None
+) -> Composite:
+    """What a stereo observation adds to the contract's specs (any backend seen by a stereo
+    camera: the simulator, a robot): ``tissue_px_left``, ``tissue_px_right`` ``[*B, P, 2]``,
+    ``robot_px_left``, ``robot_px_right`` ``[*B, A, 2]`` pixels, and with ``image_hw``
+    (height, width) ``pixels_right`` ``[*B, H, W, 3]`` uint8."""
+    bs = torch.Size(batch_size)
+    specs = {}
+    for view in VIEWS:
+        specs[f"tissue_px_{view}"] = Unbounded(shape=(*bs, num_points, 2), dtype=torch.float32)
+        specs[f"robot_px_{view}"] = Unbounded(shape=(*bs, num_arms, 2), dtype=torch.float32)
+    if image_hw is not None:
+        shape = (*bs, *image_hw, 3)
+        specs["pixels_right"] = Bounded(low=0, high=255, shape=shape, dtype=torch.uint8)
+    return Composite(specs, shape=bs)
+
+
+def stereo_tracking_specs(batch_size: torch.Size, num_points: int, num_arms: int) -> Composite:
+    """What stereo tracking adds: ``tissue_found`` ``[*B, P]``, ``robot_found`` ``[*B, A]``
+    (triangulated this pair) and ``tracking_ok`` ``[*B, 1]``, bool."""
+    bs = torch.Size(batch_size)
+    flags = {"tissue_found": (num_points,), "robot_found": (num_arms,), "tracking_ok": (1,)}
+    specs = {k: Categorical(2, shape=(*bs, *s), dtype=torch.bool) for k, s in flags.items()}
+    return Composite(specs, shape=bs)
 
 
 def task_stereo_calibration(config: Tissue3DConfig) -> StereoCalibration:

@@ -79,6 +79,16 @@ class Tissue3DConfig:
         if self.max_steps < 1:
             raise ValueError(f"Tissue3DConfig.max_steps must be >= 1, got {self.max_steps}")
 
+    def workspace_around(self, wrist_mm: np.ndarray) -> np.ndarray:
+        """Each wrist's box around its rest position ``[A, 3]`` (mm, camera frame): per arm
+        ``[lower corner, upper corner]``, ``[A, 2, 3]``, ``workspace_half_mm`` to each side and
+        from ``lift_mm`` towards the camera (-z) to ``workspace_half_mm[2]`` away from it."""
+        rest = np.asarray(wrist_mm, dtype=np.float64)
+        half = np.asarray(self.workspace_half_mm, dtype=np.float64)
+        low = rest - half
+        low[:, 2] = rest[:, 2] - self.lift_mm  # -z: towards the camera
+        return np.stack([low, rest + half], axis=1)
+
     # -- what the task contract reads (TaskSpec.of): its names, in this frame's units --------
     @property
     def frame(self) -> Frame:
@@ -132,11 +142,9 @@ class Tissue3DTask:
 
     @property
     def workspace_mm(self) -> np.ndarray:
-        """Per-arm boxes ``[A, 2, 3]`` = ``[lower corner, upper corner]``, mm, camera frame."""
-        half = np.asarray(self.config.workspace_half_mm, dtype=np.float64)
-        low = self.rest_wrist_mm - half
-        low[:, 2] = self.rest_wrist_mm[:, 2] - self.config.lift_mm  # -z: towards the camera
-        return np.stack([low, self.rest_wrist_mm + half], axis=1)
+        """Per-arm boxes ``[A, 2, 3]`` = ``[lower corner, upper corner]``, mm, camera frame
+        (:meth:`Tissue3DConfig.workspace_around` the rest wrists)."""
+        return self.config.workspace_around(self.rest_wrist_mm)
 
     def initialize_episode(self, random_state: np.random.Generator) -> None:
         """Put the tissue in its starting state: at rest on the support."""

@@ -65,6 +65,23 @@ class StereoObservation:
     right: TrackResult
     timings_ms: dict[str, float] = field(default_factory=dict)
 
+    # The names of a single view's TrackResult, so that code written against one (a robot
+    # env's tracked camera) reads a stereo observation too: positions are millimetres.
+    @property
+    def positions(self) -> dict[str, np.ndarray]:
+        """``mm``: [N, 3] filtered positions per class, mm."""
+        return self.mm
+
+    @property
+    def measured(self) -> dict[str, np.ndarray]:
+        """``measured_mm``: [N, 3] raw triangulations per class, NaN where not triangulated."""
+        return self.measured_mm
+
+    @property
+    def found(self) -> dict[str, np.ndarray]:
+        """``triangulated``: [N] seen in both views this pair, per class."""
+        return self.triangulated
+
     # The paper's two classes by name, as the envs observe them.
     @property
     def tissue_mm(self) -> np.ndarray:

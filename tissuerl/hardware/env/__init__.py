@@ -1,8 +1,10 @@
 """The robot behind the TorchRL contract, and the examples' ROS backend.
 
 - :mod:`~tissuerl.hardware.env.raven_env`: :class:`RavenEnv`, the Raven as a TorchRL env with
-  the observation and action contract of :class:`tissuerl.envs.TissueEnv`, and
-  :class:`TrackedCamera`.
+  the observation and action contract of :class:`tissuerl.envs.TissueEnv` (or, for a 3-D
+  task, of the stereo env in millimetres).
+- :mod:`~tissuerl.hardware.env.tracked`: :class:`TrackedCamera` and
+  :class:`StereoTrackedCamera`, a camera (or stereo pair) and its tracker as one measurement.
 - :mod:`~tissuerl.hardware.env.demos`: demonstrations recorded on the robot by the scripted
   operator of :mod:`tissuerl.demos` (:func:`record_ros_demos`).
 - :mod:`~tissuerl.hardware.env.backend`: :func:`make_ros_env` and :func:`run_dry`, configured
@@ -22,6 +24,7 @@ __all__ = [
     "RavenTrackingLost",
     "RosBackendConfig",
     "RosTaskEnv",
+    "StereoTrackedCamera",
     "TrackedCamera",
     "drive_to",
     "initial_layout",
@@ -35,7 +38,8 @@ _WHERE = {
     "RavenEnv": "raven_env",
     "RavenEnvConfig": "raven_env",
     "RavenTrackingLost": "raven_env",
-    "TrackedCamera": "raven_env",
+    "StereoTrackedCamera": "tracked",
+    "TrackedCamera": "tracked",
     "drive_to": "demos",
     "record_ros_demos": "demos",
     "RosBackendConfig": "config",

@@ -3,9 +3,11 @@
 ``examples/mbrl_raven.py --backend ros`` builds its env here: a :class:`RavenEnv` over a
 connected :class:`~tissuerl.hardware.ros.RavenLink`, the camera image topic and a
 :class:`tissuerl.vision.MarkerTracker`, with the same TorchRL contract as the simulated
-``TissueEnv``. Everything it needs to know is one frozen :class:`RosBackendConfig`; the
-examples turn their command-line flags into it (``examples/ros_options.py``). Demonstrations on
-the same robot are recorded by :mod:`tissuerl.hardware.env.demos`.
+``TissueEnv``; for a task in a camera frame (the 3-D tissue), the two views of a stereo camera
+and a :class:`tissuerl.vision.StereoTracker` (:mod:`~tissuerl.hardware.env.stereo`), in mm.
+Everything it needs to know is one frozen :class:`RosBackendConfig`; the examples turn their
+command-line flags into it (``examples/ros_options.py``). Demonstrations on the same robot are
+recorded by :mod:`tissuerl.hardware.env.demos`.
 
 Examples:
     >>> config = RosBackendConfig(master_uri="http://raven:11311", state_version="2016")
@@ -151,7 +153,7 @@ def _workspace(config: RosBackendConfig, wrist_px: np.ndarray) -> tuple[Box, ...
 
 def make_ros_env(
     config: RosBackendConfig | Any = None,
-    task_config: RavenEnvConfig | None = None,
+    task_config: RavenEnvConfig | Any = None,
     *,
     fault_limits: FaultLimits | None = None,
 ) -> RavenEnv:
@@ -164,12 +166,17 @@ def make_ros_env(
         config: where the robot and camera are (default ``RosBackendConfig()``). An
             ``argparse.Namespace`` of the old ``add_ros_arguments`` is still accepted for one
             release (deprecated).
-        task_config: task settings.
+        task_config: task settings: a :class:`~tissuerl.envs.TaskSpec`, or a task's
+            configuration (``task_entry(name).config``). A task in a camera frame needs the
+            latter (a ``Tissue3DConfig``: its stereo calibration, unless
+            ``config.stereo_calibration`` names one, its tracker's blob sizes and its wrist
+            boxes, placed around where the wrists start).
         fault_limits: when a stalled robot, camera or pedal stops the run (the defaults of
             :class:`~tissuerl.hardware.control.faults.FaultLimits`).
 
     Raises:
         RavenConnectionError: no master, robot, camera or markers in time.
+        ValueError: a task in a camera frame without a calibration or wrist boxes.
         RavenVersionError: the robot's ``raven_state`` is another version.
         RavenFault: a fault stopped the calibration.
     """
@@ -178,16 +185,28 @@ def make_ros_env(
     from tissuerl.hardware.ros.link import RavenLink, ensure_node
 
     ros = _as_config(RosBackendConfig() if config is None else config)
-    task = task_config if task_config is not None else RavenEnvConfig()
+    given = task_config if task_config is not None else RavenEnvConfig()
+    task = RavenEnvConfig.of(given)
     _use_master(ros)
     ensure_node("tissuerl_mbrl")
-    camera = RosImageSource(ros.image_topic)
-    owned: list[Any] = [camera]
+    owned: list[Any] = []
     try:
-        tracker = _tracker(task)
-        workspace = _workspace(ros, _label(camera, tracker, ros, task.num_arms))
+        if task.frame.dim == 3:  # a stereo camera; boxes and the servo margin in mm
+            from tissuerl.hardware.env.stereo import stereo_parts
+
+            camera, tracker, workspace = stereo_parts(ros, given, task.num_arms)
+            owned.append(camera)
+            margin = {"margin_px": 0.5}
+        else:
+            camera = RosImageSource(ros.image_topic)
+            owned.append(camera)
+            tracker = _tracker(task)
+            workspace = _workspace(ros, _label(camera, tracker, ros, task.num_arms))
+            margin = {}
         # A loaded machine delays frames and state messages: limits as in the fake-robot tests.
-        limits = SafetyLimits(workspace_px=workspace, state_timeout_s=0.25, tracking_timeout_s=0.5)
+        limits = SafetyLimits(
+            workspace_px=workspace, state_timeout_s=0.25, tracking_timeout_s=0.5, **margin
+        )
         link = RavenLink(
             state_version=ros.state_version,
             topics=ros.topics,
@@ -244,13 +263,19 @@ def run_dry(
     Returns:
         0 when a real run may start, 1 otherwise (the problems are printed).
     """
-    from tissuerl.hardware.env.raven_env import TrackedCamera
+    from tissuerl.hardware.env.tracked import TrackedCamera
     from tissuerl.hardware.ros.camera import RosImageSource
     from tissuerl.hardware.ros.dry_run import dry_run
     from tissuerl.hardware.ros.link import ensure_node
 
     ros = _as_config(RosBackendConfig() if config is None else config)
-    task = task_config if task_config is not None else RavenEnvConfig()
+    task = RavenEnvConfig.of(task_config if task_config is not None else RavenEnvConfig())
+    if task.frame.dim != 2:
+        raise ValueError(
+            "the dry run checks one camera topic and pixel tracking; a task in a camera frame "
+            "(a stereo camera) has no dry run yet: start the run itself, which stops before "
+            "moving if the pair, the calibration or the tracking is missing"
+        )
     _use_master(ros)
     ensure_node("tissuerl_dry_run")
     extra: list[str] = []

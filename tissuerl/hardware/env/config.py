@@ -27,13 +27,22 @@ class RosBackendConfig:
         state_topic: ``raven_state`` topic of ``r2_control``.
         automove_topic: ``raven_automove`` topic.
         image_topic: ``sensor_msgs/Image`` topic of the camera.
+        left_image_topic: the left view of a stereo camera, for a task in a camera frame (the
+            3-D tissue); paired with the right view by stamp.
+        right_image_topic: the right view of that stereo camera.
+        stereo_calibration: a :class:`~tissuerl.vision.StereoCalibration` file
+            (``StereoCalibration.save``: ``cv2.stereoCalibrate``'s result) for a task in a
+            camera frame; None: the task's own stereo camera (a simulated 3-D task's, which
+            the fake Raven renders).
         state_version: ``raven_state`` message version, a key of
             :data:`~tissuerl.hardware.ros.messages.STATE_VERSIONS` (``"current"``, or
             ``"2016"`` for robots on code before September 2016).
         marker_topic: ground-truth markers (the fake node's ``/fake_raven/markers``), used only
             to label the first frame; None: wrists left to right, tissue points in raster order.
         workspace_px: each wrist's image square ``((u_min, v_min), (u_max, v_max))``, pixels,
-            one per arm; None: a square of ``workspace_half_px`` around each wrist's start.
+            one per arm; None: a square of ``workspace_half_px`` around each wrist's start. A
+            task in a camera frame takes its 3-D boxes (mm) from the task's configuration,
+            around where the wrists start (``Tissue3DConfig.workspace_around``).
         workspace_half_px: half-size of those default squares, pixels.
         connect_timeout_s: bound on each connection wait, seconds.
         from_pixels: the env also returns the camera frame (``pixels``).
@@ -43,6 +52,9 @@ class RosBackendConfig:
     state_topic: str = RavenTopics.state
     automove_topic: str = RavenTopics.automove
     image_topic: str = "/camera/image_raw"
+    left_image_topic: str = "/camera/left/image_raw"
+    right_image_topic: str = "/camera/right/image_raw"
+    stereo_calibration: str | None = None
     state_version: str = "current"
     marker_topic: str | None = None
     workspace_px: tuple[Box, ...] | None = None

@@ -1,5 +1,6 @@
 """The Raven robot: a backend of the task contract (:class:`tissuerl.envs.TaskEnv`), so models,
-planners and demonstrations move between the simulation and the robot unchanged."""
+planners and demonstrations move between the simulation and the robot unchanged, in the image
+(one camera, pixels) or in a stereo camera's frame (millimetres)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import torch
 from tensordict import TensorDict
 
 from tissuerl.envs.contract import TaskEnv, TaskSpec
+from tissuerl.envs.stereo_env import stereo_tracking_specs, stereo_view_specs
 from tissuerl.hardware.control.faults import (
     FaultLimits,
     RavenCameraStale,
@@ -21,54 +23,20 @@ from tissuerl.hardware.control.faults import (
     robot_fault,
 )
 from tissuerl.hardware.control.servo import ServoConfig, VisualServo
+from tissuerl.hardware.env.tracked import StereoTrackedCamera, TrackedCamera
 
-__all__ = ["RavenEnv", "RavenEnvConfig", "RavenTrackingLost", "TrackedCamera"]
+__all__ = [
+    "RavenEnv",
+    "RavenEnvConfig",
+    "RavenTrackingLost",
+    "StereoTrackedCamera",
+    "TrackedCamera",
+]
 
 log = logging.getLogger(__name__)
 
 # The robot's task settings are the contract's: counts, bound, period, thresholds, image size.
 RavenEnvConfig = TaskSpec
-
-
-class TrackedCamera:
-    """A camera plus a marker tracker; each frame is tracked exactly once.
-
-    Args:
-        camera: has ``read(after_s, timeout_s) -> Frame | None`` (e.g.
-            :class:`~tissuerl.hardware.ros.camera.RosImageSource`).
-        tracker: has ``track(image) -> TrackResult`` (e.g. :class:`tissuerl.vision.MarkerTracker`)
-            with ``positions``/``tracking_ok`` and classes ``"tissue"`` and ``"robot"``.
-
-    The instance is a servo :data:`~tissuerl.hardware.control.servo.WristMeasure`.
-    """
-
-    def __init__(self, camera: Any, tracker: Any) -> None:
-        self.camera, self.tracker = camera, tracker
-        self.result: Any = None
-        self.frame: Any = None
-
-    def update(self, after_s: float, timeout_s: float) -> bool:
-        """Track the newest frame taken after ``after_s``; False if none came or tracking is lost.
-
-        A frame already tracked is not tracked again (the filters would count it twice).
-        """
-        frame = self.camera.read(after_s, timeout_s)
-        if frame is None:
-            return False
-        if self.frame is None or frame.seq != self.frame.seq:
-            self.frame, self.result = frame, self.tracker.track(frame.image)
-        return bool(self.result.tracking_ok)
-
-    def __call__(self, after_s: float, timeout_s: float) -> tuple[np.ndarray | None, float]:
-        ok = self.update(after_s, timeout_s)
-        when = self.frame.captured_s if self.frame is not None else time.monotonic()
-        if not ok:
-            return None, when
-        # The servo closes its loop on the raw centroids: the Kalman estimate lags a moving
-        # wrist, which slows the loop down; the filtered value fills in a missed detection.
-        raw = np.asarray(self.result.measured["robot"], dtype=np.float64)
-        filtered = np.asarray(self.result.positions["robot"], dtype=np.float64)
-        return np.where(np.isfinite(raw), raw, filtered), when
 
 
 class RavenEnv(TaskEnv):
@@ -118,12 +86,25 @@ class RavenEnv(TaskEnv):
     again and counts once; after ``pause_timeout_s`` it raises
     :class:`~tissuerl.hardware.control.faults.RavenPedalTimeout`.
 
+    ## In a stereo camera's frame
+    A task whose ``config.frame`` is :data:`~tissuerl.frames.CAMERA` (the 3-D tissue) runs
+    the same way in millimetres: ``camera`` gives stereo pairs
+    (:class:`~tissuerl.hardware.ros.camera.RosStereoSource`), ``tracker`` is a
+    :class:`~tissuerl.vision.StereoTracker`, the servo's Jacobians are ``[3, 3]`` mm per
+    micron from x, y and z moves (:meth:`ServoConfig.for_camera_frame` by default), the
+    link's ``workspace_px`` are 3-D boxes in mm (required), and the keys are those of
+    :class:`~tissuerl.envs.stereo_env.StereoTissueEnv` with ``obs_source="vision"``
+    (``tissue_mm``, ``robot_mm``, ``target_mm``, ``error_mm2``, ``servo_residual_mm``, the
+    per-view pixels, ``pixels_right``). Sampled targets keep their wrists 3 mm inside the
+    boxes.
+
     ## Arguments
     Args:
         link: a connected :class:`~tissuerl.hardware.ros.link.RavenLink`.
-        camera: a frame source with ``read(after_s, timeout_s)``.
-        tracker: a marker tracker with ``track(image)`` and ``config``.
-        target_px: default target, pixels ``[P, 2]``.
+        camera: a frame source with ``read(after_s, timeout_s)`` (pairs in the camera frame).
+        tracker: a marker tracker with ``track(image)`` and ``config`` (a ``StereoTracker``
+            in the camera frame).
+        target_px: default target, pixels ``[P, 2]`` (mm ``[P, 3]`` in the camera frame).
         config: task settings (:class:`~tissuerl.envs.TaskSpec`).
         servo_config: servo settings.
         from_pixels: also return the camera frame.
@@ -161,22 +142,37 @@ class RavenEnv(TaskEnv):
         fault_limits: FaultLimits | None = None,
     ) -> None:
         self.config = config if config is not None else TaskSpec()
+        stereo = TaskSpec.of(self.config).frame.dim == 3
+        tracker_config = getattr(tracker, "config", None)
+        if stereo:  # the per-view tracker's settings (colours, counts)
+            tracker_config = getattr(tracker_config, "tracker", tracker_config)
         super().__init__(
             self.config,
             from_pixels=from_pixels,
             obs_source="vision",
-            tracker_config=getattr(tracker, "config", None),
+            tracker_config=tracker_config,
             seed=seed,
             device=device,
         )
+        self.stereo = stereo
         self._owned, self._closing = tuple(owned), False
         self.fault_limits = fault_limits if fault_limits is not None else FaultLimits()
         #: steps carried out on the robot since construction (a paused step counts once)
         self.steps_done = 0
         self.link = link
-        self.camera = TrackedCamera(camera, tracker)
-        self.servo = VisualServo(link, self.camera, servo_config, num_arms=self.num_arms)
+        self.camera = (StereoTrackedCamera if stereo else TrackedCamera)(camera, tracker)
+        if stereo and servo_config is None:
+            servo_config = ServoConfig.for_camera_frame()
+        dim = self.frame.dim
+        self.servo = VisualServo(link, self.camera, servo_config, num_arms=self.num_arms, dim=dim)
         ws = link.limits.workspace_px
+        if ws is None and stereo:
+            raise ValueError(
+                "RavenEnv in a camera frame needs each wrist's box in mm: give the link "
+                "SafetyLimits(workspace_px=((x_min, y_min, z_min), (x_max, y_max, z_max)) per arm)"
+            )
+        if stereo:
+            self.target_margin_px = 3.0  # mm
         if ws is None:
             cfg = self.config
             ws = [[[0.0, 0.0], [cfg.image_width - 1.0, cfg.image_height - 1.0]]] * self.num_arms
@@ -348,14 +344,50 @@ class RavenEnv(TaskEnv):
         log.debug("RavenEnv: servo residual %s px, %d frames", result.residual_px, result.frames)
         return np.linalg.norm(self._measured_wrist_px() - desired_px[0], axis=-1)[None]
 
+    def _make_specs(self) -> None:
+        super()._make_specs()
+        if self.stereo:  # the stereo keys of StereoTissueEnv(obs_source="vision")
+            s = self.task_spec
+            size = (s.image_height, s.image_width) if self.from_pixels else None
+            obs = self.observation_spec
+            obs.update(stereo_view_specs(self.batch_size, self.num_points, self.num_arms, size))
+            self.observation_spec = obs
+
+    def _tracking_specs(self):  # noqa: ANN202 - a Composite
+        if self.stereo:
+            return stereo_tracking_specs(self.batch_size, self.num_points, self.num_arms)
+        return super()._tracking_specs()
+
+    def stereo_calibration(self) -> Any:
+        """The stereo camera's calibration the tracker triangulates with (camera frame only)."""
+        if not self.stereo:
+            raise AttributeError("RavenEnv.stereo_calibration: this task's camera is not stereo")
+        return self.camera.tracker.calibration
+
+    def render(self, index: int = 0, view: str = "left") -> np.ndarray:
+        """The last tracked camera frame (``view``: ``"left"`` or ``"right"`` of a stereo
+        pair), RGB uint8 ``[H, W, 3]``."""
+        del index  # one robot
+        frame = self.camera.frame
+        if frame is None:
+            raise RuntimeError("RavenEnv.render: no camera frame tracked yet; reset() first")
+        if view not in ("left", "right") or (view == "right" and not self.stereo):
+            raise ValueError(f"unknown view {view!r}: 'left' (or 'right' of a stereo camera)")
+        return frame.right if view == "right" else frame.image
+
     def _read(self) -> dict[str, np.ndarray]:
         res = self.camera.result
         out = {"tracking_ok": np.array([[res.tracking_ok]])}
-        for c in self.tracker_config.classes:
-            out[f"{c.name}_px"] = np.asarray(res.positions[c.name], dtype=np.float64)[None]
-            out[f"{c.name}_found"] = np.asarray(res.found[c.name], dtype=bool)[None]
+        if self.stereo:
+            out.update(self.camera.observation())
+        else:
+            for c in self.tracker_config.classes:
+                out[f"{c.name}_px"] = np.asarray(res.positions[c.name], dtype=np.float64)[None]
+                out[f"{c.name}_found"] = np.asarray(res.found[c.name], dtype=bool)[None]
         if self.from_pixels:
             out["pixels"] = self.camera.frame.image[None]
+            if self.stereo:
+                out["pixels_right"] = self.camera.frame.right[None]
         return out
 
     def _settled_tissue(self, wrist_px: np.ndarray, index: int) -> np.ndarray:
@@ -374,16 +406,26 @@ class RavenEnv(TaskEnv):
         during: str = "driving the wrists",
         max_steps: int = 40,
     ) -> None:
-        """Step the wrists straight to ``goal_px`` (pixels ``[A, 2]``), then hold still.
+        """Step the wrists straight to ``goal_px`` (pixels ``[A, 2]``; mm ``[A, 3]`` in a
+        camera frame), then hold still. The drive ends early when the wrists stop getting
+        closer for three steps (something stops them: a support under the grasped tissue).
 
         Raises:
             RavenFault: a fault stopped the robot on the way (it holds).
         """
         goal_px = np.asarray(goal_px, dtype=np.float64)
-        bound = self.config.max_step_px
+        bound = self.task_spec.max_step_px
+        arrive = 0.2 if self.stereo else 0.5  # mm, px
+        best, stalled = np.inf, 0
         for _ in range(max_steps):
             wrist = self._wrist_px()[0]
-            if np.abs(goal_px - wrist).max() < 0.5:
+            gap = np.abs(goal_px - wrist).max()
+            if gap < arrive:
+                break
+            stalled = stalled + 1 if gap > best - 0.5 * arrive else 0
+            best = min(best, gap)
+            if stalled >= 3:
+                log.info("RavenEnv: the wrists stopped %.2f short of the goal %s", gap, during)
                 break
             self.checked_step(np.clip(goal_px - wrist, -bound, bound), during)
         for _ in range(settle_steps):

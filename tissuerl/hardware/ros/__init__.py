@@ -3,7 +3,8 @@
 - :mod:`~tissuerl.hardware.ros.messages`: ``raven_2`` message classes built from the shipped
   ``.msg`` text (``msg/``), selectable by robot software version.
 - :mod:`~tissuerl.hardware.ros.link`: :class:`RavenLink`, the client of ``r2_control``.
-- :mod:`~tissuerl.hardware.ros.camera`: image and ground-truth marker topics as frame sources.
+- :mod:`~tissuerl.hardware.ros.camera`: image and ground-truth marker topics as frame sources,
+  and stereo pairs from two image topics.
 - :mod:`~tissuerl.hardware.ros.graph`: bounded look-ups of publishers and their md5 sums.
 - :mod:`~tissuerl.hardware.ros.dry_run`: check that a run could start, moving nothing.
 
@@ -30,8 +31,10 @@ __all__ = [
     "RavenVersionError",
     "RosFrameStream",
     "RosImageSource",
+    "RosStereoSource",
     "RunLevel",
     "SafetyEvent",
+    "StereoFrame",
     "decode_image",
     "dry_run",
     "ensure_node",
@@ -59,6 +62,8 @@ _WHERE = {
     "MarkerTopicSource": "camera",
     "RosFrameStream": "camera",
     "RosImageSource": "camera",
+    "RosStereoSource": "camera",
+    "StereoFrame": "camera",
     "decode_image": "camera",
     "DryRunReport": "dry_run",
     "dry_run": "dry_run",

@@ -1,4 +1,5 @@
-"""Frames from a ROS ``sensor_msgs/Image`` topic (a camera driver, or the fake Raven's camera).
+"""Frames from a ROS ``sensor_msgs/Image`` topic (a camera driver, or the fake Raven's camera),
+and stereo pairs from two such topics, paired by their stamps.
 
 Images are decoded by :func:`tissuerl.vision.decode_image` (NumPy, no ``cv_bridge``; re-exported
 here). Frames come out as RGB uint8 ``[H, W, 3]``, like the simulator's ``pixels`` and the OpenCV
@@ -23,6 +24,8 @@ __all__ = [
     "MarkerTopicSource",
     "RosFrameStream",
     "RosImageSource",
+    "RosStereoSource",
+    "StereoFrame",
     "clock_pair",
     "decode_image",
     "taken_s",
@@ -45,6 +48,29 @@ class Frame:
     """
 
     image: np.ndarray
+    stamp_s: float
+    received_s: float
+    seq: int
+    captured_s: float
+
+
+@dataclass(frozen=True)
+class StereoFrame:
+    """One stereo pair: the left and right images of one exposure (the same header stamp).
+
+    Attributes:
+        image: the left view, RGB uint8 ``[H, W, 3]`` (the reference camera, as
+            :attr:`Frame.image`).
+        right: the right view, RGB uint8 ``[H, W, 3]``.
+        stamp_s: the header stamp both images carry, seconds.
+        received_s: ``time.monotonic()`` when the later of the two arrived.
+        seq: count of pairs completed by this source.
+        captured_s: when the pair was taken, on this machine's ``time.monotonic()`` clock (as
+            :attr:`Frame.captured_s`).
+    """
+
+    image: np.ndarray
+    right: np.ndarray
     stamp_s: float
     received_s: float
     seq: int
@@ -233,34 +259,139 @@ class RosFrameStream:
         self.close()
 
 
+class _PairedView(RosImageSource):
+    """One view of a stereo pair: a :class:`RosImageSource` that hands each frame on."""
+
+    def __init__(self, topic: str, view: str, on_frame: Callable[[str, Frame], None]) -> None:
+        self._view, self._on_frame = view, on_frame
+        super().__init__(topic)
+
+    def _convert(
+        self, msg: Any, received_s: float, received_ros_s: float, seq: int
+    ) -> tuple[Frame, float]:
+        frame, taken = super()._convert(msg, received_s, received_ros_s, seq)
+        self._on_frame(self._view, frame)
+        return frame, taken
+
+
+class RosStereoSource:
+    """Stereo pairs from a left and a right ``sensor_msgs/Image`` topic, paired by stamp.
+
+    A camera driver stamps both views of one exposure alike (a synchronised stereo camera,
+    or the fake Raven's 3-D world): a pair is complete when the second image with a stamp
+    arrives; images whose partner never comes are dropped. Keeps only the newest pair; its
+    :meth:`read` is :meth:`RosImageSource.read`'s, so a pair source stands where a frame
+    source does.
+
+    Args:
+        left_topic: the left (reference) camera's image topic.
+        right_topic: the right camera's image topic.
+        keep: unpaired images held per view while their partner is on its way.
+
+    Examples:
+        >>> with RosStereoSource() as camera:  # doctest: +SKIP
+        ...     pair = camera.read(timeout_s=1.0)
+        ...     pair.image.shape, pair.right.shape
+        ((482, 644, 3), (482, 644, 3))
+    """
+
+    def __init__(
+        self,
+        left_topic: str = "/camera/left/image_raw",
+        right_topic: str = "/camera/right/image_raw",
+        *,
+        keep: int = 4,
+    ) -> None:
+        self.topics = (left_topic, right_topic)
+        self.topic = f"{left_topic} and {right_topic}"
+        self._keep = keep
+        self._cond = threading.Condition()
+        self._waiting: dict[str, dict[float, Frame]] = {"left": {}, "right": {}}
+        self._latest: StereoFrame | None = None
+        self._views = [
+            _PairedView(left_topic, "left", self._on_frame),
+            _PairedView(right_topic, "right", self._on_frame),
+        ]
+
+    def _on_frame(self, view: str, frame: Frame) -> None:
+        other = "right" if view == "left" else "left"
+        with self._cond:
+            partner = self._waiting[other].pop(frame.stamp_s, None)
+            if partner is None:
+                held = self._waiting[view]
+                held[frame.stamp_s] = frame
+                for stamp in sorted(held)[: max(0, len(held) - self._keep)]:
+                    del held[stamp]
+                return
+            left, right = (frame, partner) if view == "left" else (partner, frame)
+            for held in self._waiting.values():  # older images will find no partner now
+                for stamp in [t for t in held if t < frame.stamp_s]:
+                    del held[stamp]
+            seq = 1 if self._latest is None else self._latest.seq + 1
+            self._latest = StereoFrame(
+                image=left.image,
+                right=right.image,
+                stamp_s=left.stamp_s,
+                received_s=max(left.received_s, right.received_s),
+                seq=seq,
+                captured_s=left.captured_s,
+            )
+            self._cond.notify_all()
+
+    def read(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> StereoFrame | None:
+        """The newest pair taken after ``after_s`` (monotonic s), or None on timeout."""
+        with self._cond:
+            ok = self._cond.wait_for(
+                lambda: self._latest is not None and self._latest.captured_s > after_s, timeout_s
+            )
+            return self._latest if ok else None
+
+    def close(self) -> None:
+        """Unsubscribe from both topics."""
+        for view in self._views:
+            view.close()
+
+    def __enter__(self) -> RosStereoSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 class MarkerTopicSource(_TopicSource):
     """Ground-truth wrist pixels from the fake Raven's marker topic (a perfect tracker).
 
     Args:
         topic: ``geometry_msgs/PolygonStamped`` topic with wrists then tissue points as points
-            ``(u, v, 0)``, NaN where occluded, stamped with the exposure of their image.
+            ``(u, v, 0)``, NaN where occluded, stamped with the exposure of their image (a
+            3-D world's: ``(x, y, z)`` mm in the left camera's frame).
         num_arms: number of wrists ``A`` at the front of the list.
+        dim: coordinates per marker read from each point: 2 (pixels) or 3 (mm).
 
     The instance is a :data:`~tissuerl.hardware.control.servo.WristMeasure`: call it with
     ``(after_s, timeout_s)``; the time it returns is when the markers were taken (the stamp on
     the monotonic clock, as :attr:`Frame.captured_s`), not when they arrived.
     """
 
-    def __init__(self, topic: str = "/fake_raven/markers", num_arms: int = 2) -> None:
+    def __init__(self, topic: str = "/fake_raven/markers", num_arms: int = 2, dim: int = 2) -> None:
         from geometry_msgs.msg import PolygonStamped
 
-        self.num_arms = num_arms
+        if dim not in (2, 3):
+            raise ValueError(f"MarkerTopicSource.dim must be 2 (pixels) or 3 (mm), got {dim}")
+        self.num_arms, self.dim = num_arms, dim
         super().__init__(topic, PolygonStamped)
 
     def _convert(
         self, msg: Any, received_s: float, received_ros_s: float, seq: int
     ) -> tuple[tuple[np.ndarray, float], float]:
-        uv = np.array([(p.x, p.y) for p in msg.polygon.points], dtype=np.float32).reshape(-1, 2)
+        points = [(p.x, p.y, p.z)[: self.dim] for p in msg.polygon.points]
+        uv = np.array(points, dtype=np.float32).reshape(-1, self.dim)
         taken = taken_s(msg.header.stamp.to_sec(), received_s, received_ros_s)
         return (uv, taken), taken
 
     def markers(self, after_s: float = -np.inf, timeout_s: float = 1.0) -> np.ndarray | None:
-        """All markers ``[A + P, 2]`` pixels, the newest taken after ``after_s``, or None."""
+        """All markers ``[A + P, D]`` (pixels, or mm), the newest taken after ``after_s``, or
+        None."""
         item = self._wait(after_s, timeout_s)
         return None if item is None else item[0]
 
