@@ -105,6 +105,7 @@ def test_mbrl_raven_explores_and_plans_on_the_3d_fake_raven(
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-4000:]
     summary = json.loads((out / "summary.json").read_text())
+    print(f"mbrl_raven.py rl on the 3-D fake Raven: {summary}")
     assert summary["backend"] == "ros" and summary["task"] == TASK
     assert summary["exploration_actions"] == 4 and summary["actions"] <= 2
     assert len(summary["target_mm"]) == 4 and len(summary["target_mm"][0]) == 3
