@@ -273,8 +273,9 @@ def run_dry(
     if task.frame.dim != 2:
         raise ValueError(
             "the dry run checks one camera topic and pixel tracking; a task in a camera frame "
-            "(a stereo camera) has no dry run yet: start the run itself, which stops before "
-            "moving if the pair, the calibration or the tracking is missing"
+            "(a stereo camera) has no dry run yet: start the run itself, which stops with a "
+            "message before the robot moves when the pair, the calibration or the tracking "
+            "of the first pair is missing"
         )
     _use_master(ros)
     ensure_node("tissuerl_dry_run")

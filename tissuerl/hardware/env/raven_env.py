@@ -422,7 +422,7 @@ class RavenEnv(TaskEnv):
             gap = np.abs(goal_px - wrist).max()
             if gap < arrive:
                 break
-            stalled = stalled + 1 if gap > best - 0.5 * arrive else 0
+            stalled = stalled + 1 if gap > best - 0.1 * arrive else 0
             best = min(best, gap)
             if stalled >= 3:
                 log.info("RavenEnv: the wrists stopped %.2f short of the goal %s", gap, during)
