@@ -40,7 +40,8 @@ def test_every_flag_reaches_the_config(ros_options) -> None:  # noqa: ANN001
         "--ros-master-uri", "http://raven:11311", "--state-topic", "/s", "--automove-topic", "/a",
         "--image-topic", "/img", "--state-version", "2016", "--marker-topic", "/m",
         "--workspace", "180,230,270,320; 372,231,462,321", "--workspace-half-px", "30",
-        "--connect-timeout", "2.5", "--no-video",
+        "--connect-timeout", "2.5", "--no-video", "--left-image-topic", "/l",
+        "--right-image-topic", "/r", "--stereo-calibration", "stereo.json",
     ]  # fmt: skip
     config = ros_options.ros_config(parse(ros_options, argv))
     assert config == RosBackendConfig(
@@ -48,6 +49,9 @@ def test_every_flag_reaches_the_config(ros_options) -> None:  # noqa: ANN001
         state_topic="/s",
         automove_topic="/a",
         image_topic="/img",
+        left_image_topic="/l",
+        right_image_topic="/r",
+        stereo_calibration="stereo.json",
         state_version="2016",
         marker_topic="/m",
         workspace_px=(((180, 230), (270, 320)), ((372, 231), (462, 321))),
