@@ -9,12 +9,21 @@ import torch
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
 from tissuerl.envs.contract import TaskEnv
+from tissuerl.envs.sim3d import stereo_cameras
 from tissuerl.envs.task3d import Tissue3DConfig, Tissue3DTask
 
 if TYPE_CHECKING:
+    from tissuerl.envs.camera import PinholeCamera
     from tissuerl.vision import StereoCalibration, StereoConfig
 
-__all__ = ["VIEWS", "StereoTissueEnv"]
+__all__ = [
+    "VIEWS",
+    "StereoTissueEnv",
+    "stereo_tracking_specs",
+    "stereo_view_specs",
+    "task_stereo_calibration",
+    "task_stereo_config",
+]
 
 #: The stereo camera's views, in the order of every per-view key.
 VIEWS = ("left", "right")
@@ -110,52 +119,23 @@ class StereoTissueEnv(TaskEnv):
 
     def _make_specs(self) -> None:
         super()._make_specs()
-        bs, p, a = self.batch_size, self.num_points, self.num_arms
+        size = (self.config.image_height, self.config.image_width) if self.from_pixels else None
         obs = self.observation_spec
-        for view in VIEWS:
-            obs[f"tissue_px_{view}"] = Unbounded(shape=(*bs, p, 2), dtype=torch.float32)
-            obs[f"robot_px_{view}"] = Unbounded(shape=(*bs, a, 2), dtype=torch.float32)
-        if self.from_pixels:
-            shape = (*bs, self.config.image_height, self.config.image_width, 3)
-            obs["pixels_right"] = Bounded(low=0, high=255, shape=shape, dtype=torch.uint8)
+        obs.update(stereo_view_specs(self.batch_size, self.num_points, self.num_arms, size))
         self.observation_spec = obs
 
     def _tracking_specs(self) -> Composite:
-        bs, p, a = self.batch_size, self.num_points, self.num_arms
-        flags = {"tissue_found": (p,), "robot_found": (a,), "tracking_ok": (1,)}
-        specs = {k: Categorical(2, shape=(*bs, *s), dtype=torch.bool) for k, s in flags.items()}
-        return Composite(specs, shape=bs)
+        return stereo_tracking_specs(self.batch_size, self.num_points, self.num_arms)
 
     def stereo_calibration(self) -> StereoCalibration:
         """The stereo camera in OpenCV's form, the left camera the reference (positions are
-        millimetres in its frame): what a demonstration's sidecar names and the tracker uses."""
-        from tissuerl.vision import StereoCalibration
-
-        left, right = self.cameras
-        poses = [(c.intrinsic_matrix(), *c.world_to_camera()) for c in (left, right)]
-        size = (self.config.image_width, self.config.image_height)
-        return StereoCalibration.from_poses(*poses[0], *poses[1], size)
+        millimetres in its frame): what a demonstration's sidecar names and the tracker uses
+        (:func:`task_stereo_calibration` of the config)."""
+        return _calibration(self.cameras, self.config)
 
     def default_stereo_config(self) -> StereoConfig:
-        """Green tissue points and blue wrists, each class's blob areas sized for this camera:
-        from a third of its sphere's image at the farthest depth it can reach (partly hidden)
-        to twice its image at the nearest (lifted towards the camera)."""
-        import dataclasses
-
-        from tissuerl.vision import StereoConfig, TrackerConfig
-
-        scene, cfg = self.config.scene, self.config
-        near_m = scene.camera_height_m - scene.wrist_height_m - cfg.lift_mm / 1000 - 0.01
-        far_m = scene.camera_height_m + scene.overhang_m + 0.01  # the flap hangs below the top
-        base = TrackerConfig.for_counts(self.num_points, self.num_arms)
-        classes = []
-        radii = (scene.marker_radius_m, scene.wrist_radius_m)  # tissue, robot
-        for cls, radius_m in zip(base.classes, radii, strict=True):
-            area = [np.pi * (scene.focal_px * radius_m / z) ** 2 for z in (far_m, near_m)]
-            classes.append(
-                dataclasses.replace(cls, min_area_px=area[0] / 3, max_area_px=2 * area[1])
-            )
-        return StereoConfig(tracker=dataclasses.replace(base, classes=tuple(classes)))
+        """The stereo tracker's settings for this camera (:func:`task_stereo_config`)."""
+        return task_stereo_config(self.config)
 
     @property
     def cameras(self):
@@ -239,3 +219,72 @@ class StereoTissueEnv(TaskEnv):
         for task in getattr(self, "tasks", []):
             task.sim.close()
         super().close(raise_if_closed=raise_if_closed)
+
+
+def stereo_view_specs(
+    batch_size: torch.Size, num_points: int, num_arms: int, image_hw: tuple[int, int] | None
+) -> Composite:
+    """What a stereo observation adds to the contract's specs (any backend seen by a stereo
+    camera: the simulator, a robot): ``tissue_px_left``, ``tissue_px_right`` ``[*B, P, 2]``,
+    ``robot_px_left``, ``robot_px_right`` ``[*B, A, 2]`` pixels, and with ``image_hw``
+    (height, width) ``pixels_right`` ``[*B, H, W, 3]`` uint8."""
+    bs = torch.Size(batch_size)
+    specs = {}
+    for view in VIEWS:
+        specs[f"tissue_px_{view}"] = Unbounded(shape=(*bs, num_points, 2), dtype=torch.float32)
+        specs[f"robot_px_{view}"] = Unbounded(shape=(*bs, num_arms, 2), dtype=torch.float32)
+    if image_hw is not None:
+        shape = (*bs, *image_hw, 3)
+        specs["pixels_right"] = Bounded(low=0, high=255, shape=shape, dtype=torch.uint8)
+    return Composite(specs, shape=bs)
+
+
+def stereo_tracking_specs(batch_size: torch.Size, num_points: int, num_arms: int) -> Composite:
+    """What stereo tracking adds: ``tissue_found`` ``[*B, P]``, ``robot_found`` ``[*B, A]``
+    (triangulated this pair) and ``tracking_ok`` ``[*B, 1]``, bool."""
+    bs = torch.Size(batch_size)
+    flags = {"tissue_found": (num_points,), "robot_found": (num_arms,), "tracking_ok": (1,)}
+    specs = {k: Categorical(2, shape=(*bs, *s), dtype=torch.bool) for k, s in flags.items()}
+    return Composite(specs, shape=bs)
+
+
+def task_stereo_calibration(config: Tissue3DConfig) -> StereoCalibration:
+    """A 3-D task's stereo camera in OpenCV's form, the left camera the reference, from its
+    scene alone (the model compiled, nothing simulated): the calibration its env's tracker,
+    its demonstrations and the robot side of the fake Raven track with.
+
+    Examples:
+        >>> task_stereo_calibration(Tissue3DConfig()).baseline_mm
+        8.0
+    """
+    return _calibration(stereo_cameras(config.scene), config)
+
+
+def task_stereo_config(config: Tissue3DConfig) -> StereoConfig:
+    """Green tissue points and blue wrists, each class's blob areas sized for a 3-D task's
+    camera: from a third of its sphere's image at the farthest depth it can reach (partly
+    hidden) to twice its image at the nearest (lifted towards the camera)."""
+    import dataclasses
+
+    from tissuerl.vision import StereoConfig, TrackerConfig
+
+    scene = config.scene
+    near_m = scene.camera_height_m - scene.wrist_height_m - config.lift_mm / 1000 - 0.01
+    far_m = scene.camera_height_m + scene.overhang_m + 0.01  # the flap hangs below the top
+    base = TrackerConfig.for_counts(config.num_points, config.num_arms)
+    classes = []
+    radii = (scene.marker_radius_m, scene.wrist_radius_m)  # tissue, robot
+    for cls, radius_m in zip(base.classes, radii, strict=True):
+        area = [np.pi * (scene.focal_px * radius_m / z) ** 2 for z in (far_m, near_m)]
+        classes.append(dataclasses.replace(cls, min_area_px=area[0] / 3, max_area_px=2 * area[1]))
+    return StereoConfig(tracker=dataclasses.replace(base, classes=tuple(classes)))
+
+
+def _calibration(
+    cameras: tuple[PinholeCamera, PinholeCamera], config: Tissue3DConfig
+) -> StereoCalibration:
+    from tissuerl.vision import StereoCalibration
+
+    poses = [(c.intrinsic_matrix(), *c.world_to_camera()) for c in cameras]
+    size = (config.image_width, config.image_height)
+    return StereoCalibration.from_poses(*poses[0], *poses[1], size)
