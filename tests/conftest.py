@@ -1,9 +1,12 @@
 """Shared test settings and fixtures: headless rendering, small thread pools on this 2-core
-machine, scripted demonstrations recorded once per test session, and, under ``CI=true``,
-ROS tests that fail instead of skipping when ROS is missing."""
+machine, scripted demonstrations recorded once per test session, under ``CI=true`` ROS tests
+that fail instead of skipping when ROS is missing, and, on pytest-xdist workers, the longest
+test files first (``file_durations.json``)."""
 
 from __future__ import annotations
 
+import collections
+import json
 import os
 import re
 from pathlib import Path
@@ -35,6 +38,56 @@ _ROS_REASON = re.compile(
     + "|".join(name.replace("_", "[-_]") for name in ROS_MODULES)
     + r")(?![A-Za-z0-9])"
 )
+
+
+#: Seconds of test time per test file, measured (``--store-file-durations``): the order in
+#: which pytest-xdist hands files to its workers.
+FILE_DURATIONS = Path(__file__).with_name("file_durations.json")
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--store-file-durations",
+        action="store_true",
+        help=f"write each test file's summed test time into {FILE_DURATIONS.name} at the end",
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Under ``--dist loadfile`` xdist hands out files by number of tests, most first (its
+    ``--loadscope-reorder`` default), which puts the one-test files, our longest (a Ray
+    cluster, the learning checks), last: one worker then runs them while the other idles.
+    The files are handed out in collection order instead, which
+    :func:`pytest_collection_modifyitems` makes longest first."""
+    if getattr(config.option, "dist", "no") in ("loadfile", "loadscope"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """On an xdist worker, the test files longest first (their measured time; files not
+    measured keep their place after them), the tests of a file in their order: the longest
+    processing time first, so that the two workers finish together."""
+    if not os.environ.get("PYTEST_XDIST_WORKER") or not FILE_DURATIONS.exists():
+        return
+    seconds = json.loads(FILE_DURATIONS.read_text())
+    items.sort(key=lambda item: -seconds.get(item.nodeid.split("::")[0], 0.0))
+
+
+_durations: collections.Counter = collections.Counter()
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if not os.environ.get("PYTEST_XDIST_WORKER"):  # the controller sees every worker's reports
+        _durations[report.nodeid.split("::")[0]] += report.duration
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    if session.config.getoption("store_file_durations") and not os.environ.get(
+        "PYTEST_XDIST_WORKER"
+    ):
+        old = json.loads(FILE_DURATIONS.read_text()) if FILE_DURATIONS.exists() else {}
+        old.update({path: round(s, 1) for path, s in _durations.items()})
+        FILE_DURATIONS.write_text(json.dumps(dict(sorted(old.items())), indent=1) + "\n")
 
 
 def _skip_reason(report: pytest.CollectReport | pytest.TestReport) -> str:
