@@ -31,16 +31,19 @@ EXIT_ROBOT_FAULT = 3  # examples/mbrl_raven.py's documented status
 # The operator's pedal stays down while a loaded machine starts the example (the fake's 5 s
 # heartbeat timeout would lift it).
 PEDAL_HELD = ("--heartbeat-timeout", "600")
-DEMO_STEPS = 16
+# One demonstration of 8 periods (4 s): the MPC faults need a learner, not a good one, and
+# the demonstration faults land in its first quarter.
+DEMO_STEPS = 8
 BUDGET = (
     "--marker-topic", "/fake_raven/markers",
     "--num-demos", "1", "--demo-steps", str(DEMO_STEPS),
     "--candidates", "200", "--horizon", "3", "--pretrain-steps", "300",
     "--max-actions", "40", "--threads", "1", "--no-progress",
     "--target-seed", "1001", "--seed", "0",
-    # Two test workers on 2 cores can starve the fake Raven's loop past the 2 s defaults; the
-    # faults injected below stop the state or the camera for 30 s, well past these.
-    "--state-stale", "8", "--camera-stale", "8",
+    # A loaded machine can starve the fake Raven's loop past the 2 s defaults (beside a busy
+    # loop the state was seen up to 0.8 s late); the faults injected below stop the state or
+    # the camera for 30 s, well past these, and each stale fault is noticed after this long.
+    "--state-stale", "4", "--camera-stale", "4",
 )  # fmt: skip
 
 
