@@ -129,12 +129,16 @@ def test_bench_tracking(source, tmp_path):
 
 def test_task_cards_quick(tmp_path):
     """The cards' cheap version on two tasks that exercise its paths: per-point targets with
-    floors, and settled targets (no floor) seen through vision with occluding instruments."""
+    floors, and settled targets (no floor) seen through vision with occluding instruments.
+    RL explores 40 actions, not the quick cards' 100: its exploration's resets (each one
+    searching the unreachable task's floors) were a third of the test's time, and the card's
+    paths are the same."""
     tasks = ["unreachable", "occlusion"]
     docs = tmp_path / "docs"
     docs.mkdir()
     (docs / "tasks.md").write_text("# Tasks\n\n<!-- cards -->\nold\n<!-- /cards -->\nafter\n")
-    args = [*tasks, "--quick", "--out", str(tmp_path / "cards"), "--docs", str(docs)]
+    args = [*tasks, "--quick", "--budget", "40"]
+    args += ["--out", str(tmp_path / "cards"), "--docs", str(docs)]
     stdout = run("benchmarks/task_cards.py", args, tmp_path, timeout=600)
     cards = json.loads((tmp_path / "cards" / "task_cards.json").read_text())["cards"]
     assert [c["task"] for c in cards] == tasks
