@@ -22,9 +22,8 @@ import numpy as np
 __all__ = ["StereoWorld", "World", "hide_markers", "marker_names"]
 
 
-@runtime_checkable
-class World(Protocol):
-    """Arm positions (microns, each arm in its own base frame) in; markers and images out.
+class _ArmWorld(Protocol):
+    """What every world has, whatever its camera: arms in microns, physics, marker names.
 
     Attributes:
         home_um: each arm's starting position, microns ``[A, 3]``.
@@ -36,24 +35,12 @@ class World(Protocol):
     num_arms: int
     num_points: int
 
-    def wrist_px(self, pos_um: np.ndarray) -> np.ndarray:
-        """Where the wrists are (or will be, once settled) at ``pos_um``, pixels ``[A, 2]``."""
-        ...
-
     def advance(self, pos_um: np.ndarray, dt_s: float) -> None:
         """Let ``dt_s`` seconds pass with the arms moving to ``pos_um`` (physics, if any)."""
         ...
 
-    def markers(self, pos_um: np.ndarray, occluded: Collection[str] = ()) -> np.ndarray:
-        """Wrists then tissue points, pixels ``[A + P, 2]``, NaN where ``occluded``."""
-        ...
-
     def marker_names(self) -> list[str]:
-        """Names of the markers in the order of :meth:`markers`."""
-        ...
-
-    def render(self, pos_um: np.ndarray, occluded: Collection[str] = ()) -> np.ndarray:
-        """The camera image, RGB uint8 ``[H, W, 3]``; ``occluded`` markers are not drawn."""
+        """Names of the markers in the order of ``markers``."""
         ...
 
     def close(self) -> None:
@@ -62,48 +49,44 @@ class World(Protocol):
 
 
 @runtime_checkable
-class StereoWorld(Protocol):
+class World(_ArmWorld, Protocol):
+    """Arm positions (microns, each arm in its own base frame) in; markers and images out."""
+
+    def wrist_px(self, pos_um: np.ndarray) -> np.ndarray:
+        """Where the wrists are (or will be, once settled) at ``pos_um``, pixels ``[A, 2]``."""
+        ...
+
+    def markers(self, pos_um: np.ndarray, occluded: Collection[str] = ()) -> np.ndarray:
+        """Wrists then tissue points, pixels ``[A + P, 2]``, NaN where ``occluded``."""
+        ...
+
+    def render(self, pos_um: np.ndarray, occluded: Collection[str] = ()) -> np.ndarray:
+        """The camera image, RGB uint8 ``[H, W, 3]``; ``occluded`` markers are not drawn."""
+        ...
+
+
+@runtime_checkable
+class StereoWorld(_ArmWorld, Protocol):
     """A :class:`World` seen by a stereo camera: positions in millimetres, two views.
 
     Markers and wrists are millimetres ``(x, y, z)`` in the left camera's OpenCV frame
     (:data:`tissuerl.frames.CAMERA`). A world whose ``advance_by_clock`` is True is
     advanced by the wall-clock time between camera frames (its renders are slower than the
     camera rate; its physics must keep real time).
-
-    Attributes:
-        home_um: each arm's starting position, microns ``[A, 3]``.
-        num_arms: ``A``.
-        num_points: tissue points ``P``.
     """
-
-    home_um: np.ndarray
-    num_arms: int
-    num_points: int
 
     def wrist_mm(self, pos_um: np.ndarray) -> np.ndarray:
         """Where the wrists are (or will be, once settled) at ``pos_um``, mm ``[A, 3]``."""
-        ...
-
-    def advance(self, pos_um: np.ndarray, dt_s: float) -> None:
-        """Let ``dt_s`` seconds pass with the arms moving to ``pos_um``."""
         ...
 
     def markers(self, pos_um: np.ndarray, occluded: Collection[str] = ()) -> np.ndarray:
         """Wrists then tissue points, mm ``[A + P, 3]``, NaN where ``occluded``."""
         ...
 
-    def marker_names(self) -> list[str]:
-        """Names of the markers in the order of :meth:`markers`."""
-        ...
-
     def render_pair(
         self, pos_um: np.ndarray, occluded: Collection[str] = ()
     ) -> tuple[np.ndarray, np.ndarray]:
         """The ``(left, right)`` views, RGB uint8 ``[H, W, 3]`` each, taken at one instant."""
-        ...
-
-    def close(self) -> None:
-        """Free what the world holds."""
         ...
 
 
